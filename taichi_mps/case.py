@@ -1,0 +1,380 @@
+"""Case files: strict, typed TOML read into frozen dataclasses.
+
+Every table and key is declared here with its type, default and allowed range. An unknown
+key, a wrong type or a value out of range raises :class:`CaseError` naming the key, the value
+and what was expected; the command line turns it into exit code 2 before any work is done.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class CaseError(ValueError):
+    """A case file (or an override) that cannot be run."""
+
+
+# --------------------------------------------------------------------------- schema helpers
+def _opt(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, doc=""):
+    """A dataclass field with validation metadata."""
+    meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices, doc=doc)
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Domain:
+    dim: int = _opt(2, choices=(2, 3), doc="space dimension D")
+    l0: float = _opt(0.002, lo=0.0, lo_open=True, doc="initial particle spacing [m]")
+    tank_length: float = _opt(0.4, lo=0.0, lo_open=True, doc="inner length along x [m]")
+    tank_height: float = _opt(0.4, lo=0.0, lo_open=True, doc="wall height along y [m]")
+    tank_width: float = _opt(0.1, lo=0.0, lo_open=True, doc="inner width along z, 3D only [m]")
+    wall_layers: int = _opt(2, lo=1, hi=4, doc="WALL layers (pressure solved) facing the fluid")
+    dummy_layers: int = _opt(2, lo=0, hi=6, doc="DUMMY layers behind the walls")
+    escape_margin: float = _opt(5.0, lo=0.0, lo_open=True,
+                                doc="particles farther than this many l0 outside the tank box are deactivated")
+
+
+@dataclass(frozen=True)
+class Fluid:
+    rho: float = _opt(1000.0, lo=0.0, lo_open=True, doc="density [kg/m^3]")
+    nu: float = _opt(1e-6, lo=0.0, doc="kinematic viscosity [m^2/s]")
+    gravity: float = _opt(9.81, lo=0.0, doc="gravity, acting along -y [m/s^2]")
+
+
+@dataclass(frozen=True)
+class Water:
+    min: list = _opt([0.0, 0.0], doc="lower corner of the water block [m]")
+    max: list = _opt([0.1, 0.2], doc="upper corner of the water block [m]")
+
+
+@dataclass(frozen=True)
+class Dam:
+    x: float = _opt(0.1, lo=0.0, lo_open=True, doc="upstream face of the dam plate [m]")
+    thickness_layers: int = _opt(4, lo=2, hi=16, doc="plate thickness in particle layers (delta = n l0)")
+    height: float = _opt(0.2, lo=0.0, lo_open=True, doc="dam height H_d [m]")
+    T: float = _opt(0.2, lo=0.0, doc="withdrawal time [s]; 0 removes the dam at t = 0")
+    zdd: float = _opt(-1.0, doc="crest drop ZDD over T [m]; negative means = height")
+
+
+@dataclass(frozen=True)
+class Time:
+    dt: float = _opt(1e-4, lo=0.0, lo_open=True, doc="time step [s]")
+    end_time: float = _opt(1.0, lo=0.0, lo_open=True, doc="simulated time [s]")
+    courant_max: float = _opt(0.2, lo=0.0, lo_open=True, hi=1.0, doc="largest Courant number u_max dt / l0")
+    adaptive: bool = _opt(False, doc="halve dt (down to dt_min) instead of stopping when courant_max is exceeded")
+    dt_min: float = _opt(1e-6, lo=0.0, lo_open=True, doc="smallest dt when adaptive [s]")
+
+
+@dataclass(frozen=True)
+class Model:
+    re_n: float = _opt(2.1, lo=1.0, hi=4.0, doc="radius of number density, gradient, divergence, F [l0]")
+    re_lap: float = _opt(3.1, lo=1.0, hi=4.0, doc="radius of the Laplacian (viscosity, PPE) [l0]")
+    gamma: float = _opt(0.01, lo=0.0, hi=1.0, doc="mixed-source weight of the density term (eq. 7)")
+    wall_gamma: float = _opt(0.0, lo=-1.0, hi=1.0,
+                             doc="gamma of wall-particle rows (negative = same as gamma); 0 drops the "
+                                 "density term there, since walls cannot compress")
+    density_source: str = _opt("full", choices=("full", "compression"),
+                               doc="density term of eq. 7: 'full' uses n* - n0, 'compression' only "
+                                   "max(n* - n0, 0) (a deficit near a free surface is no expansion)")
+    surface_n_low: float = _opt(0.8, lo=0.0, hi=1.0, doc="surface if n* < this * n0")
+    surface_n_high: float = _opt(0.97, lo=0.0, hi=1.0, doc="surface if n* < this * n0 and |F| > alpha")
+    surface_alpha: float = _opt(0.5, lo=0.0, doc="threshold alpha on |F| (eq. 8)")
+    gradient: str = _opt("min", choices=("sum", "min"),
+                         doc="pressure gradient: 'sum' = paper eq. 4 (P_j + P_i); 'min' = Koshizuka (P_j - Pmin_i)")
+    collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
+    collision_distance: float = _opt(0.5, lo=0.0, hi=1.0, doc="collision distance [l0]")
+    restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")
+    artificial_viscosity: float = _opt(0.0, lo=0.0,
+                                       doc="extra kinematic viscosity added to nu in the predictor [m^2/s]; "
+                                           "damps particle-scale velocity modes")
+    shifting: float = _opt(0.0, lo=0.0, hi=1.0,
+                           doc="particle-shifting coefficient (0 = off): dr = -shifting * l0^2 * grad(n)/n0 at r*")
+
+
+@dataclass(frozen=True)
+class Solver:
+    cg_tol: float = _opt(1e-8, lo=0.0, lo_open=True, hi=1.0, doc="relative residual tolerance of the PCG")
+    cg_max_iter: int = _opt(2000, lo=1, doc="iteration cap of the PCG")
+    precision: str = _opt("f64", choices=("f64", "f32"), doc="floating-point precision")
+    skin: float = _opt(0.5, lo=0.0, hi=2.0, doc="neighbour-list skin beyond the largest radius [l0]")
+    max_neighbours: int = _opt(0, lo=0, doc="neighbour capacity per particle (0 = automatic)")
+    cg_check_every: int = _opt(4, lo=1, hi=64, doc="PCG iterations between convergence checks")
+
+
+@dataclass(frozen=True)
+class Output:
+    frames_every: float = _opt(0.025, lo=0.0, lo_open=True, doc="time between snapshots and frames [s]")
+    pressure_min: float = _opt(0.0, doc="colour scale minimum [Pa]")
+    pressure_max: float = _opt(3000.0, doc="colour scale maximum [Pa]")
+    image_width: int = _opt(800, lo=64, hi=8192, doc="frame width [px]")
+    probe_filter: float = _opt(0.002, lo=0.0, doc="centred moving-average window of probe pressure [s]")
+    discharge_window: float = _opt(0.005, lo=0.0, lo_open=True, doc="differencing interval of V_down [s]")
+    discharge_band: float = _opt(2.0, lo=0.1, hi=10.0, doc="width of the flux band at the dam section [l0]")
+
+
+@dataclass(frozen=True)
+class Probe:
+    name: str = _opt(REQUIRED, doc="probe name (column prefix in probes.csv)")
+    position: list = _opt(REQUIRED, doc="probe point [m]")
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str = _opt("case", doc="case name")
+    description: str = _opt("", doc="free text")
+    domain: Domain = field(default_factory=Domain)
+    fluid: Fluid = field(default_factory=Fluid)
+    water: tuple = ()      # tuple[Water, ...]
+    dam: Dam | None = None
+    time: Time = field(default_factory=Time)
+    model: Model = field(default_factory=Model)
+    solver: Solver = field(default_factory=Solver)
+    output: Output = field(default_factory=Output)
+    probes: tuple = ()     # tuple[Probe, ...]
+
+    # ---- derived
+    @property
+    def zdd(self) -> float:
+        return self.dam.height if self.dam.zdd < 0 else self.dam.zdd
+
+    def tank_box(self):
+        d = self.domain
+        hi = [d.tank_length, d.tank_height] + ([d.tank_width] if d.dim == 3 else [])
+        return [0.0] * d.dim, hi
+
+
+TABLES = {"domain": Domain, "fluid": Fluid, "dam": Dam, "time": Time, "model": Model,
+          "solver": Solver, "output": Output}
+ARRAYS = {"water": Water, "probes": Probe}
+
+
+# --------------------------------------------------------------------------- validation
+def _type_name(t) -> str:
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string",
+            list: "an array of numbers"}.get(t, str(t))
+
+
+def _check_value(key: str, f: dataclasses.Field, value: Any, dim: int | None) -> Any:
+    t = f.type if not isinstance(f.type, str) else {"float": float, "int": int, "bool": bool,
+                                                      "str": str, "list": list}[f.type]
+    m = f.metadata
+    if t is bool:
+        if not isinstance(value, bool):
+            raise CaseError(f"{key} = {value!r}: expected {_type_name(t)}")
+    elif t is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise CaseError(f"{key} = {value!r}: expected {_type_name(t)}")
+    elif t is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CaseError(f"{key} = {value!r}: expected {_type_name(t)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise CaseError(f"{key} = {value!r}: expected a finite number")
+    elif t is str:
+        if not isinstance(value, str):
+            raise CaseError(f"{key} = {value!r}: expected {_type_name(t)}")
+    elif t is list:
+        if (not isinstance(value, list) or
+                not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+            raise CaseError(f"{key} = {value!r}: expected an array of numbers")
+        value = [float(v) for v in value]
+        if dim is not None and len(value) != dim:
+            raise CaseError(f"{key} = {value!r}: expected {dim} numbers (domain.dim = {dim})")
+        return value
+    if m.get("choices") is not None and value not in m["choices"]:
+        raise CaseError(f"{key} = {value!r}: expected one of {', '.join(map(repr, m['choices']))}")
+    lo, hi = m.get("lo"), m.get("hi")
+    if lo is not None and (value < lo or (m["lo_open"] and value == lo)):
+        rel = ">" if m["lo_open"] else ">="
+        raise CaseError(f"{key} = {value!r}: out of range, expected {rel} {lo}")
+    if hi is not None and (value > hi or (m["hi_open"] and value == hi)):
+        rel = "<" if m["hi_open"] else "<="
+        raise CaseError(f"{key} = {value!r}: out of range, expected {rel} {hi}")
+    return value
+
+
+def _build(cls, key: str, table: Any, dim: int | None):
+    if not isinstance(table, dict):
+        raise CaseError(f"[{key}] = {table!r}: expected a table")
+    known = {f.name: f for f in fields(cls)}
+    for k in table:
+        if k not in known:
+            raise CaseError(f"{key}.{k}: unknown key (expected one of: {', '.join(known)})")
+    kwargs = {}
+    for name, f in known.items():
+        if name in table:
+            kwargs[name] = _check_value(f"{key}.{name}", f, table[name], dim)
+        elif f.default is REQUIRED:
+            raise CaseError(f"{key}.{name}: missing (required)")
+    return cls(**kwargs)
+
+
+def case_from_dict(data: dict) -> Case:
+    """Validate a parsed TOML document and build a :class:`Case`."""
+    top_scalars = {"name", "description"}
+    for k in data:
+        if k not in top_scalars and k not in TABLES and k not in ARRAYS:
+            raise CaseError(f"{k}: unknown key (expected one of: "
+                            f"{', '.join(sorted(top_scalars | set(TABLES) | set(ARRAYS)))})")
+    kw: dict[str, Any] = {}
+    for k in top_scalars:
+        if k in data:
+            if not isinstance(data[k], str):
+                raise CaseError(f"{k} = {data[k]!r}: expected a string")
+            kw[k] = data[k]
+    domain = _build(Domain, "domain", data.get("domain", {}), None)
+    dim = domain.dim
+    kw["domain"] = domain
+    for k, cls in TABLES.items():
+        if k == "domain" or k not in data:
+            continue
+        kw[k] = _build(cls, k, data[k], dim)
+    for k, cls in ARRAYS.items():
+        items = data.get(k, [])
+        if not isinstance(items, list):
+            raise CaseError(f"{k} = {items!r}: expected an array of tables ([[{k}]])")
+        kw[k] = tuple(_build(cls, f"{k}[{i}]", it, dim) for i, it in enumerate(items))
+    case = Case(**kw)
+    _check_geometry(case)
+    return case
+
+
+def _check_geometry(case: Case) -> None:
+    d = case.domain
+    lo, hi = case.tank_box()
+    eps = 1e-9
+    if not case.water:
+        raise CaseError("water: missing, expected at least one [[water]] block")
+    for i, w in enumerate(case.water):
+        for a in range(d.dim):
+            if not (lo[a] - eps <= w.min[a] < w.max[a] <= hi[a] + eps):
+                raise CaseError(
+                    f"water[{i}]: min = {w.min}, max = {w.max}: expected a block inside the tank "
+                    f"{lo}..{hi} with min < max on every axis")
+            if w.max[a] - w.min[a] < d.l0 - eps:
+                raise CaseError(f"water[{i}]: extent {w.max[a] - w.min[a]} along axis {a} "
+                                f"is smaller than l0 = {d.l0}")
+    for i in range(len(case.water)):
+        for j in range(i + 1, len(case.water)):
+            a, b = case.water[i], case.water[j]
+            if all(a.min[k] < b.max[k] - eps and b.min[k] < a.max[k] - eps for k in range(d.dim)):
+                raise CaseError(f"water[{i}] and water[{j}]: blocks overlap, expected disjoint blocks")
+    if case.dam is not None:
+        dm = case.dam
+        x1 = dm.x + dm.thickness_layers * d.l0
+        if x1 > d.tank_length + eps:
+            raise CaseError(f"dam.x = {dm.x}: the plate ends at {x1} beyond tank_length = {d.tank_length}")
+        if dm.height > d.tank_height + eps:
+            raise CaseError(f"dam.height = {dm.height}: expected <= tank_height = {d.tank_height}")
+        for i, w in enumerate(case.water):
+            if w.min[0] < x1 - eps and dm.x < w.max[0] - eps and w.min[1] < dm.height - eps:
+                raise CaseError(f"water[{i}] and dam: blocks overlap (water x {w.min[0]}..{w.max[0]}, "
+                                f"dam x {dm.x}..{x1}), expected disjoint blocks")
+    if case.model.surface_n_low > case.model.surface_n_high:
+        raise CaseError(f"model.surface_n_low = {case.model.surface_n_low}: expected <= "
+                        f"model.surface_n_high = {case.model.surface_n_high}")
+    if case.model.re_n > case.model.re_lap:
+        raise CaseError(f"model.re_n = {case.model.re_n}: expected <= model.re_lap = {case.model.re_lap}")
+    names = [p.name for p in case.probes]
+    for i, p in enumerate(case.probes):
+        if not p.name:
+            raise CaseError(f"probes[{i}].name = '': expected a non-empty name")
+        if names.count(p.name) > 1:
+            raise CaseError(f"probes[{i}].name = {p.name!r}: expected unique probe names")
+        for a in range(d.dim):
+            if not (lo[a] - eps <= p.position[a] <= hi[a] + eps):
+                raise CaseError(f"probes[{i}].position = {p.position}: expected a point inside the tank {lo}..{hi}")
+    if case.time.dt_min > case.time.dt:
+        raise CaseError(f"time.dt_min = {case.time.dt_min}: expected <= time.dt = {case.time.dt}")
+
+
+def load_case(path, overrides: dict | None = None) -> Case:
+    """Read a TOML case file; ``overrides`` maps dotted keys (``"dam.T"``) to values."""
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise CaseError(f"{path}: no such case file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise CaseError(f"{path}: not valid TOML ({e})") from None
+    for key, value in (overrides or {}).items():
+        apply_override(data, key, value)
+    try:
+        return case_from_dict(data)
+    except CaseError as e:
+        raise CaseError(f"{path}: {e}") from None
+
+
+def apply_override(data: dict, key: str, value: Any) -> None:
+    parts = key.split(".")
+    if len(parts) == 1:
+        data[key] = value
+        return
+    if len(parts) != 2 or parts[0] not in TABLES:
+        raise CaseError(f"{key}: unknown key (expected TABLE.KEY with TABLE one of {', '.join(TABLES)})")
+    data.setdefault(parts[0], {})[parts[1]] = value
+
+
+# --------------------------------------------------------------------------- writing back
+def case_to_dict(case: Case) -> dict:
+    out: dict[str, Any] = {"name": case.name, "description": case.description}
+    for k in TABLES:
+        v = getattr(case, k)
+        if v is not None:
+            out[k] = dataclasses.asdict(v)
+    for k in ARRAYS:
+        out[k] = [dataclasses.asdict(v) for v in getattr(case, k)]
+    return out
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(v)
+
+
+def case_to_toml(case: Case) -> str:
+    """The resolved case (every default made explicit) as TOML that :func:`load_case` reads back."""
+    d = case_to_dict(case)
+    lines = [f"name = {_toml_value(d['name'])}", f"description = {_toml_value(d['description'])}", ""]
+    for k in TABLES:
+        if k in d:
+            lines.append(f"[{k}]")
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in d[k].items()]
+            lines.append("")
+    for k in ARRAYS:
+        for item in d[k]:
+            lines.append(f"[[{k}]]")
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def reference_rows():
+    """(key, type, default, doc) for every option: the README's case-file reference."""
+    rows = []
+    for tname, cls in list(TABLES.items()) + list(ARRAYS.items()):
+        for f in fields(cls):
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            rows.append((f"{tname}.{f.name}", f.type, "required" if default is REQUIRED else default,
+                         f.metadata.get("doc", "")))
+    return rows

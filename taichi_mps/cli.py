@@ -1,0 +1,110 @@
+"""Command line: ``taichi-mps run|bench``."""
+import argparse
+import sys
+from pathlib import Path
+
+from .backend import ARCHS, BackendError, init_taichi
+from .case import CaseError, load_case
+
+
+def _positive(kind):
+    def conv(s):
+        try:
+            v = kind(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{s!r}: expected a number") from None
+        if v <= 0:
+            raise argparse.ArgumentTypeError(f"{s!r}: expected a value > 0")
+        return v
+    return conv
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="taichi-mps", description="MPS particle fluid solver on Taichi")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run a case and write its outputs")
+    r.add_argument("case", help="case file (TOML)")
+    r.add_argument("--out", required=True, help="output directory (must be empty unless --force)")
+    r.add_argument("--arch", default="cpu", choices=sorted(ARCHS), help="Taichi backend")
+    r.add_argument("--threads", type=_positive(int), default=None, help="CPU threads")
+    r.add_argument("--end-time", type=_positive(float), default=None, help="simulated time [s]")
+    r.add_argument("--frames-every", type=_positive(float), default=None, help="time between frames [s]")
+    r.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="override a case value (TOML syntax), e.g. --set dam.T=0.3")
+    r.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
+    r.add_argument("--no-frames", action="store_true", help="write no PNG frames")
+
+    b = sub.add_parser("bench", help="time steps without output")
+    b.add_argument("case")
+    b.add_argument("--steps", type=_positive(int), default=1100, help="last measured step (default 1100)")
+    b.add_argument("--warmup", type=int, default=100, help="steps before measuring (default 100)")
+    b.add_argument("--threads", type=_positive(int), default=None)
+    b.add_argument("--arch", default="cpu", choices=sorted(ARCHS))
+    b.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
+    b.add_argument("--json", default=None, help="write the results as JSON to this file")
+    return p
+
+
+def parse_overrides(items):
+    import tomllib
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise CaseError(f"--set {item!r}: expected TABLE.KEY=VALUE")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = tomllib.loads(f"v = {v.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[k.strip()] = v.strip()
+    return out
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        case = load_case(args.case, parse_overrides(args.set))
+        if args.command == "run":
+            from .runner import OutputExistsError, prepare_out_dir
+            out = Path(args.out)
+            if out.exists() and any(out.iterdir()) and not args.force:
+                raise OutputExistsError(f"{out}: directory is not empty; use --force to overwrite")
+            init_taichi(args.arch, args.threads, case.solver.precision)
+            from .runner import run_case
+            s = run_case(case, out, end_time=args.end_time, frames_every=args.frames_every,
+                         force=args.force, render=not args.no_frames)
+            print(f"{s['status']}: {s['steps']} steps to t = {s['t_end']:.4f} s in {s['wall_time_s']:.1f} s "
+                  f"({s['steps_per_s']:.1f} steps/s), mean CG iterations {s['cg_iters_mean']:.1f}")
+            for name, pr in s["probes"].items():
+                print(f"  probe {name}: arrival {pr['arrival_time']:.4f} s, peak {pr['peak_filtered']:.1f} Pa "
+                      f"at {pr['peak_time']:.4f} s")
+            if s["status"] != "completed":
+                print(f"error: {s['message']}", file=sys.stderr)
+                return 1
+            return 0
+        if args.command == "bench":
+            init_taichi(args.arch, args.threads, case.solver.precision)
+            from .bench import bench, print_bench
+            res = bench(case, steps=args.steps, warmup=args.warmup, threads=args.threads)
+            print_bench(res)
+            if args.json:
+                import json
+                Path(args.json).write_text(json.dumps(res, indent=2))
+            return 0
+    except CaseError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except BackendError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    except Exception as e:  # noqa: BLE001 - runner refusals are user errors, not crashes
+        from .runner import OutputExistsError
+        if isinstance(e, OutputExistsError):
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

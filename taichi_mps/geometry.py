@@ -1,0 +1,96 @@
+"""Initial particles from the case's blocks (SPEC §1, §4).
+
+Tank: inner box [0, L] x [0, H] (x [0, W] in 3D), open top; its walls are `wall_layers` WALL
+layers facing the fluid with `dummy_layers` DUMMY layers behind. Water blocks are filled with
+FLUID particles at the centres of an l0 lattice. The dam is a plate of `thickness_layers`
+columns standing on the floor; both faces are WALL layers, the inside DUMMY.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .case import Case
+from .kinds import DUMMY, FLUID, WALL
+
+
+@dataclass
+class Particles:
+    x: np.ndarray        # (N, D) positions
+    kind: np.ndarray     # (N,) FLUID / WALL / DUMMY
+    is_dam: np.ndarray   # (N,) bool, particles of the moving dam plate
+
+    @property
+    def n(self) -> int:
+        return len(self.kind)
+
+    def count(self, kind) -> int:
+        return int((self.kind == kind).sum())
+
+
+def _centres(lo: float, hi: float, l0: float) -> np.ndarray:
+    """Lattice cell centres (i + 1/2) l0 in [lo, hi] (l0-aligned, tolerant to round-off)."""
+    i0 = int(np.floor(lo / l0 + 1e-9))
+    i1 = int(np.ceil(hi / l0 - 1e-9))
+    return (np.arange(i0, i1) + 0.5) * l0
+
+
+def tank_particles(case: Case):
+    d = case.domain
+    l0, D = d.l0, d.dim
+    nl = d.wall_layers + d.dummy_layers
+    lo, hi = case.tank_box()
+    axes = []
+    for a in range(D):
+        top = hi[a] if a == 1 else hi[a] + nl * l0      # open top: walls end at tank_height
+        axes.append(_centres(lo[a] - nl * l0, top, l0))
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, D)
+    depth = np.zeros(len(grid))
+    for a in range(D):
+        below = lo[a] - grid[:, a]
+        above = grid[:, a] - hi[a] if a != 1 else np.full(len(grid), -1.0)
+        depth = np.maximum(depth, np.maximum(below, above))
+    layer = np.ceil(depth / l0 - 1e-9)           # 0 inside the tank, 1.. outside
+    keep = layer >= 1
+    grid, layer = grid[keep], layer[keep]
+    kind = np.where(layer <= d.wall_layers, WALL, DUMMY).astype(np.int32)
+    return grid, kind
+
+
+def water_particles(case: Case):
+    l0, D = case.domain.l0, case.domain.dim
+    blocks = []
+    for w in case.water:
+        axes = [_centres(w.min[a], w.max[a], l0) for a in range(D)]
+        blocks.append(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, D))
+    return np.concatenate(blocks)
+
+
+def dam_particles(case: Case):
+    d, dm = case.domain, case.dam
+    l0, D = d.l0, d.dim
+    nx = dm.thickness_layers
+    xs = dm.x + (np.arange(nx) + 0.5) * l0
+    ys = _centres(0.0, dm.height, l0)
+    axes = [xs, ys] + ([_centres(0.0, d.tank_width, l0)] if D == 3 else [])
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, D)
+    col = np.rint((pts[:, 0] - dm.x) / l0 - 0.5).astype(int)
+    face = np.minimum(col, nx - 1 - col)         # 0 on either face
+    kind = np.where(face < d.wall_layers, WALL, DUMMY).astype(np.int32)
+    return pts, kind
+
+
+def build_particles(case: Case) -> Particles:
+    """All particles of the scene: fluid first, then tank walls, then the dam."""
+    xf = water_particles(case)
+    xt, kt = tank_particles(case)
+    parts_x = [xf, xt]
+    parts_k = [np.full(len(xf), FLUID, np.int32), kt]
+    parts_d = [np.zeros(len(xf), bool), np.zeros(len(xt), bool)]
+    if case.dam is not None:
+        xd, kd = dam_particles(case)
+        parts_x.append(xd)
+        parts_k.append(kd)
+        parts_d.append(np.ones(len(xd), bool))
+    return Particles(np.concatenate(parts_x), np.concatenate(parts_k), np.concatenate(parts_d))

@@ -1,0 +1,114 @@
+"""Uniform-grid binning by a stable counting sort, and the per-step neighbour list (SPEC §3.1)."""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from .kinds import DUMMY
+
+
+@ti.data_oriented
+class NeighbourGrid:
+    """Bins active particles into cells of size >= cutoff and lists, for every active non-dummy
+    particle, all active particles within ``cutoff`` (radius + skin), in cell order then index
+    order: the list is the same on every run and every thread count.
+
+    Overflow of the per-particle capacity is counted in ``overflow`` and reported by the caller.
+    """
+
+    def __init__(self, dim, n_particles, box_lo, box_hi, cutoff, capacity, real, serial):
+        self.dim = dim
+        self.n = n_particles
+        self.serial = serial
+        self.cutoff = float(cutoff)
+        self.cell = float(cutoff)
+        self.lo = np.asarray(box_lo, dtype=float)
+        dims = np.maximum(1, np.ceil((np.asarray(box_hi) - self.lo) / self.cell).astype(int))
+        self.dims = tuple(int(v) for v in dims)
+        self.n_cells = int(np.prod(self.dims))
+        self.capacity = int(capacity)
+        self.cell_count = ti.field(ti.i32, self.n_cells)
+        self.cell_start = ti.field(ti.i32, self.n_cells + 1)
+        self.cell_fill = ti.field(ti.i32, self.n_cells)
+        self.cell_of = ti.field(ti.i32, n_particles)
+        self.sorted = ti.field(ti.i32, n_particles)
+        self.nbr = ti.field(ti.i32, (n_particles, self.capacity))
+        self.count = ti.field(ti.i32, n_particles)
+        self.overflow = ti.field(ti.i32, ())
+        self.max_count = ti.field(ti.i32, ())
+        self.lo_v = ti.Vector(list(self.lo), dt=real)
+        self.dims_v = ti.Vector(list(self.dims), dt=ti.i32)
+
+    @ti.func
+    def cell_coord(self, xi):
+        c = ti.cast(ti.floor((xi - self.lo_v) / self.cell), ti.i32)
+        return ti.math.clamp(c, 0, self.dims_v - 1)
+
+    @ti.func
+    def cell_index(self, c):
+        idx = c[0]
+        for a in ti.static(range(1, self.dim)):
+            idx = idx * self.dims_v[a] + c[a]
+        return idx
+
+    @ti.kernel
+    def build(self, x: ti.template(), active: ti.template(), kind: ti.template()):
+        for c in range(self.n_cells):
+            self.cell_count[c] = 0
+            self.cell_fill[c] = 0
+        self.overflow[None] = 0
+        self.max_count[None] = 0
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            self.cell_of[i] = -1
+            if active[i]:
+                c = self.cell_index(self.cell_coord(x[i]))
+                self.cell_of[i] = c
+                ti.atomic_add(self.cell_count[c], 1)
+        # exclusive prefix sum and stable scatter: serial, so the order is the index order
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            acc = 0
+            for c in range(self.n_cells):
+                self.cell_start[c] = acc
+                acc += self.cell_count[c]
+            self.cell_start[self.n_cells] = acc
+            for i in range(self.n):
+                c = self.cell_of[i]
+                if c >= 0:
+                    self.sorted[self.cell_start[c] + self.cell_fill[c]] = i
+                    self.cell_fill[c] += 1
+        rc2 = self.cutoff * self.cutoff
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            cnt = 0
+            if active[i] and kind[i] != DUMMY:
+                xi = x[i]
+                ci = self.cell_coord(xi)
+                for off in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim)))):
+                    cc = ci + off
+                    inside = True
+                    for a in ti.static(range(self.dim)):
+                        if cc[a] < 0 or cc[a] >= self.dims_v[a]:
+                            inside = False
+                    if inside:
+                        c = self.cell_index(cc)
+                        for s in range(self.cell_start[c], self.cell_start[c + 1]):
+                            j = self.sorted[s]
+                            if j != i:
+                                d = x[j] - xi
+                                if d.dot(d) < rc2:
+                                    if cnt < self.capacity:
+                                        self.nbr[i, cnt] = j
+                                    cnt += 1
+                if cnt > self.capacity:
+                    ti.atomic_add(self.overflow[None], 1)
+                ti.atomic_max(self.max_count[None], cnt)
+            self.count[i] = ti.min(cnt, self.capacity)
+
+
+def default_capacity(dim: int, cutoff_l0: float) -> int:
+    """Room for twice the lattice count within the cutoff (compressed regions, splashes)."""
+    lattice = (math.pi * cutoff_l0 ** 2) if dim == 2 else (4.0 / 3.0 * math.pi * cutoff_l0 ** 3)
+    return int(math.ceil(2.0 * lattice / 8.0) * 8)

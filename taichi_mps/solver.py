@@ -1,0 +1,592 @@
+"""One semi-implicit MPS time step (SPEC §3) on Taichi fields.
+
+``MPSSolver.step()`` reads like the algorithm:
+
+1. bin particles and build the neighbour list (with a skin, valid at r and r*);
+2. predictor u* = u + dt (nu lap u + g), r* = r + dt u*; the dam follows its prescribed motion;
+3. number density n*, divergence of u*, F vector and free-surface flags at r*;
+4. assemble and solve the mixed-source PPE (eq. 7) by Jacobi-PCG;
+5. corrector u = u* - dt/rho grad P, r = r* + dt (u - u*); collisions; escapes; measures.
+
+Stages a scene does not need (dam motion, probes, discharge) are compiled out with
+``ti.static`` flags; ``stage_names`` lists what a scene runs.
+"""
+
+import math
+import time
+
+import numpy as np
+import taichi as ti
+
+from .case import Case, CaseError
+from .dam import DamMotion
+from .geometry import Particles, build_particles
+from .grid import NeighbourGrid, default_capacity
+from .kinds import DUMMY, FLUID, WALL
+from .operators import lambda0_lattice, n0_lattice, w_ti
+from .pcg import PCG
+
+# layout of the per-step measures field
+S_UMAX, S_NSURF, S_NFLUID, S_ESCAPED, S_NAN_IDX, S_NAN_STAGE, S_NDOWN, S_FLUX, S_NROWS = range(9)
+N_STATS = 9
+NAN_STAGES = {1: "predictor", 2: "pressure", 3: "corrector"}
+BIG = 2 ** 30
+
+
+class SimulationError(RuntimeError):
+    """The run cannot go on (NaN/Inf, Courant limit, capacity overflow)."""
+
+
+@ti.func
+def _add(a, b):
+    return a + b
+
+
+@ti.data_oriented
+class MPSSolver:
+    def __init__(self, case: Case, particles: Particles | None = None, serial: bool | None = None):
+        self.case = case
+        d, m, fl = case.domain, case.model, case.fluid
+        self.dim = D = d.dim
+        self.l0 = d.l0
+        self.real = ti.f64 if case.solver.precision == "f64" else ti.f32
+        self.parts = particles if particles is not None else build_particles(case)
+        self.n = N = self.parts.n
+        self.serial = (N < 60000) if serial is None else bool(serial)
+        if case.solver.precision == "f32" and case.solver.cg_tol < 1e-6:
+            raise CaseError(f"solver.cg_tol = {case.solver.cg_tol} with solver.precision = 'f32': "
+                            f"expected >= 1e-6 (f32 cannot reach a smaller relative residual)")
+        nu_tot = fl.nu + m.artificial_viscosity
+        nu_limit = d.l0 ** 2 / (2 * D * nu_tot) if nu_tot > 0 else math.inf
+        if case.time.dt >= nu_limit:
+            raise CaseError(f"time.dt = {case.time.dt}: explicit viscosity needs dt < l0^2/(2 D nu) = {nu_limit:.3g}")
+
+        # ---- constants (lattice sums, SPEC §2)
+        self.re_n = m.re_n * d.l0
+        self.re_lap = m.re_lap * d.l0
+        self.n0 = n0_lattice(D, m.re_n, 1.0)
+        self.n0_lap = n0_lattice(D, m.re_lap, 1.0)
+        self.lam0 = lambda0_lattice(D, m.re_lap, 1.0) * d.l0 ** 2
+        self.c_lap = 2.0 * D / (self.n0_lap * self.lam0)
+        self.c_grad = D / self.n0
+        self.rho, self.nu = fl.rho, fl.nu + m.artificial_viscosity
+        self.gamma = m.gamma
+        self.gravity = fl.gravity
+        self.density_compression_only = m.density_source == "compression"
+        self.wall_gamma = m.gamma if m.wall_gamma < 0 else m.wall_gamma
+        self.n_low = m.surface_n_low * self.n0
+        self.n_high = m.surface_n_high * self.n0
+        self.alpha = m.surface_alpha
+        self.gradient_min = m.gradient == "min"
+        self.collision = m.collision
+        self.col_dist = m.collision_distance * d.l0
+        self.restitution = m.restitution
+        self.shifting = m.shifting
+        self.has_dam = case.dam is not None
+        self.has_probes = len(case.probes) > 0
+        self.dam = DamMotion(case.dam.T, case.zdd) if self.has_dam else None
+        self.x_face = (case.dam.x + case.dam.thickness_layers * d.l0) if self.has_dam else 0.0
+        self.band = case.output.discharge_band * d.l0
+
+        # ---- fields: particle state
+        real = self.real
+        self.x = ti.Vector.field(D, real, N)
+        self.v = ti.Vector.field(D, real, N)
+        self.vstar = ti.Vector.field(D, real, N)
+        self.x0 = ti.Vector.field(D, real, N)
+        self.p = ti.field(real, N)
+        self.nd = ti.field(real, N)
+        self.div = ti.field(real, N)
+        self.fnorm = ti.field(real, N)
+        self.kind = ti.field(ti.i32, N)
+        self.is_dam = ti.field(ti.i32, N)
+        self.active = ti.field(ti.i32, N)
+        self.surf = ti.field(ti.i32, N)
+        self.dv = ti.Vector.field(D, real, N)
+        self.stats = ti.field(real, N_STATS)
+
+        # ---- neighbour grid
+        lo, hi = case.tank_box()
+        nl = d.wall_layers + d.dummy_layers
+        margin = (nl + d.escape_margin + 2) * d.l0
+        self.box_lo = np.array(lo) - (d.escape_margin * d.l0 + nl * d.l0)
+        self.box_hi = np.array(hi) + (d.escape_margin * d.l0 + nl * d.l0)
+        self.box_hi[1] = hi[1] + d.escape_margin * d.l0
+        cutoff_l0 = max(m.re_n, m.re_lap) + case.solver.skin
+        cap = case.solver.max_neighbours or default_capacity(D, cutoff_l0)
+        self.grid = NeighbourGrid(D, N, np.array(lo) - margin, np.array(hi) + margin,
+                                  cutoff_l0 * d.l0, cap, real, self.serial)
+        self.box_lo_v = ti.Vector(list(self.box_lo), dt=real)
+        self.box_hi_v = ti.Vector(list(self.box_hi), dt=real)
+
+        # ---- pressure solver
+        self.pcg = PCG(N, cap, real, self.serial, case.solver.cg_tol, case.solver.cg_max_iter,
+                       case.solver.cg_check_every)
+        self.row_of = ti.field(ti.i32, N)
+        self.part_of = ti.field(ti.i32, N)
+
+        # ---- probes
+        n_pr = max(1, len(case.probes))
+        self.probe_x = ti.Vector.field(D, real, n_pr)
+        self.probe_p = ti.field(real, n_pr)
+        self.probe_dmin = ti.field(real, n_pr)
+        if self.has_probes:
+            self.probe_x.from_numpy(np.array([p.position for p in case.probes], dtype=float))
+
+        # ---- initial state
+        self.x.from_numpy(self.parts.x.astype(np.float64))
+        self.x0.from_numpy(self.parts.x.astype(np.float64))
+        self.kind.from_numpy(self.parts.kind.astype(np.int32))
+        self.is_dam.from_numpy(self.parts.is_dam.astype(np.int32))
+        act = np.ones(N, np.int32)
+        if self.has_dam and self.dam.instantaneous:
+            act[self.parts.is_dam] = 0
+        self.active.from_numpy(act)
+        self.t = 0.0
+        self.dt = case.time.dt
+        self.steps = 0
+        self.stage_times = {k: 0.0 for k in self.stage_names}
+        self.last = {}
+
+    # ================================================================== scene
+    @property
+    def stage_names(self):
+        names = ["neighbours", "predictor"]
+        if self.has_dam:
+            names.append("dam")
+        names += ["density_surface", "ppe_assemble", "ppe_solve", "corrector"]
+        if self.collision:
+            names.append("collision")
+        if self.has_probes:
+            names.append("probes")
+        if self.has_dam:
+            names.append("discharge")
+        return names
+
+    # ================================================================== neighbour sums
+    @ti.func
+    def nsum(self, i, re, zero, pair: ti.template()):
+        """Sum of pair(i, j, r_ij, |r_ij|) over listed neighbours j with |r_ij| < re (j != i)."""
+        acc = zero
+        xi = self.x[i]
+        for k in range(self.grid.count[i]):
+            j = self.grid.nbr[i, k]
+            rij = self.x[j] - xi
+            r = rij.norm()
+            if r < re:
+                acc = acc + pair(i, j, rij, r)
+        return acc
+
+    @ti.func
+    def nmin(self, i, re, init, pair: ti.template()):
+        acc = init
+        xi = self.x[i]
+        for k in range(self.grid.count[i]):
+            j = self.grid.nbr[i, k]
+            rij = self.x[j] - xi
+            r = rij.norm()
+            if r < re:
+                acc = ti.min(acc, pair(i, j, rij, r))
+        return acc
+
+    # ---- per-pair terms
+    @ti.func
+    def _pair_visc(self, i, j, rij, r):
+        """Laplacian of u, eq. (5): 2D/(n0 lambda0) (u_j - u_i) W(r_ij)."""
+        return (self.v[j] - self.v[i]) * w_ti(r, self.re_lap)
+
+    @ti.func
+    def _pair_n(self, i, j, rij, r):
+        """Number density n_i = sum W(r_ij)."""
+        return w_ti(r, self.re_n)
+
+    @ti.func
+    def _pair_f(self, i, j, rij, r):
+        """F vector, eq. (8): (r_i - r_j) W(r_ij) / r_ij (scaled by D/n0 outside)."""
+        return -rij * w_ti(r, self.re_n) / r
+
+    @ti.func
+    def _pair_div(self, i, j, rij, r):
+        """Divergence: (u*_j - u*_i).(r_j - r_i) W / r^2 (scaled by D/n0 outside)."""
+        return (self.vstar[j] - self.vstar[i]).dot(rij) * w_ti(r, self.re_n) / (r * r)
+
+    @ti.func
+    def _pair_has_fluid(self, i, j, rij, r):
+        return ti.cast(self.kind[j] == FLUID, ti.i32)
+
+    @ti.func
+    def _pressure_of(self, j):
+        """Pressure seen by the gradient: clipped at 0, none from dummies."""
+        pj = 0.0
+        if self.kind[j] != DUMMY:
+            pj = ti.max(self.p[j], 0.0)
+        return pj
+
+    @ti.func
+    def _pair_pmin(self, i, j, rij, r):
+        pm = 1e30
+        if self.kind[j] != DUMMY:
+            pm = ti.max(self.p[j], 0.0)
+        return pm
+
+    # ================================================================== stages
+    @ti.kernel
+    def _predict(self, dt: ti.f64, drop_new: ti.f64, speed_new: ti.f64):
+        g = ti.Vector.zero(self.real, self.dim)
+        g[1] = -self.gravity
+        self.stats[S_NAN_IDX] = BIG
+        self.stats[S_NAN_STAGE] = 0
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i]:
+                if self.kind[i] == FLUID:
+                    lap = self.c_lap * self.nsum(i, self.re_lap, ti.Vector.zero(self.real, self.dim),
+                                                 self._pair_visc)
+                    self.vstar[i] = self.v[i] + dt * (self.nu * lap + g)
+                    if not all(ti.math.isinf(self.vstar[i]) == 0) or not all(ti.math.isnan(self.vstar[i]) == 0):
+                        ti.atomic_min(self.stats[S_NAN_IDX], i)
+                        self.stats[S_NAN_STAGE] = 1
+                else:
+                    self.vstar[i] = self.v[i]
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i]:
+                if self.kind[i] == FLUID:
+                    self.x[i] += dt * self.vstar[i]
+                elif ti.static(self.has_dam):
+                    if self.is_dam[i]:
+                        # dam stage: prescribed motion, exact crest drop (eq. 9)
+                        self.x[i][1] = self.x0[i][1] - drop_new
+                        self.v[i][1] = -speed_new
+                        self.vstar[i][1] = -speed_new
+                        if self.x[i][1] < 0.0:
+                            self.active[i] = 0
+
+    @ti.kernel
+    def _density_surface(self):
+        """n*, div u*, |F| and free-surface flags at r* (SPEC §3.3-3.4)."""
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            self.surf[i] = 0
+            if self.active[i] and self.kind[i] != DUMMY:
+                ni = self.nsum(i, self.re_n, 0.0, self._pair_n)
+                f = self.c_grad * self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+                self.nd[i] = ni
+                self.fnorm[i] = f.norm()
+                self.div[i] = self.c_grad * self.nsum(i, self.re_n, 0.0, self._pair_div)
+                s = 0
+                if ni < self.n_low:
+                    s = 1
+                elif ni < self.n_high and self.fnorm[i] > self.alpha:
+                    s = 1
+                self.surf[i] = s
+
+    @ti.kernel
+    def _assemble(self, dt: ti.f64):
+        """Rows of the sign-flipped mixed-source PPE, eq. (7):
+        -lap P_i = -(1-gamma) rho/dt div u*_i + gamma rho/dt^2 (n*_i - n0)/n0,
+        Dirichlet P = 0 on surface particles; dummies take no part."""
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            unk = 0
+            if self.active[i] and self.surf[i] == 0:
+                if self.kind[i] == FLUID:
+                    unk = 1
+                elif self.kind[i] == WALL:
+                    if self.nsum(i, self.re_lap, 0, self._pair_has_fluid) > 0:
+                        unk = 1
+            self.row_of[i] = unk
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            m = 0
+            for i in range(self.n):
+                if self.row_of[i] > 0:
+                    self.row_of[i] = m
+                    self.part_of[m] = i
+                    m += 1
+                else:
+                    self.row_of[i] = -1
+            self.pcg.nrows[None] = m
+            self.stats[S_NROWS] = m
+        rho, g = self.rho, self.gamma
+        ti.loop_config(serialize=self.serial)
+        for r in range(self.pcg.nrows[None]):
+            i = self.part_of[r]
+            xi = self.x[i]
+            diag = 0.0
+            cnt = 0
+            for k in range(self.grid.count[i]):
+                j = self.grid.nbr[i, k]
+                if self.kind[j] != DUMMY and self.active[j]:
+                    dist = (self.x[j] - xi).norm()
+                    if dist < self.re_lap:
+                        # a participating neighbour: an unknown, or Dirichlet (surface) at P = 0;
+                        # walls that are neither (no fluid near) are left out like dummies
+                        rj = self.row_of[j]
+                        if rj >= 0 or self.surf[j] == 1:
+                            w = self.c_lap * w_ti(dist, self.re_lap)
+                            diag += w
+                            if rj >= 0:
+                                self.pcg.col[r, cnt] = rj
+                                self.pcg.val[r, cnt] = -w
+                                cnt += 1
+            self.pcg.nnz[r] = cnt
+            self.pcg.diag[r] = diag * (1.0 + 1e-12)
+            gi = g
+            if self.kind[i] == WALL:
+                gi = self.wall_gamma
+            dn = self.nd[i] - self.n0
+            if ti.static(self.density_compression_only):
+                dn = ti.max(dn, 0.0)
+            src = (1.0 - gi) * rho / dt * self.div[i] - gi * rho / (dt * dt) * dn / self.n0
+            self.pcg.b[r] = -src
+            self.pcg.x[r] = self.p[i]
+
+    @ti.kernel
+    def _scatter_pressure(self):
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            r = self.row_of[i]
+            if r >= 0:
+                self.p[i] = self.pcg.x[r]
+                if ti.math.isnan(self.p[i]) or ti.math.isinf(self.p[i]):
+                    ti.atomic_min(self.stats[S_NAN_IDX], i)
+                    self.stats[S_NAN_STAGE] = 2
+            else:
+                self.p[i] = 0.0
+
+    @ti.func
+    def _pair_grad(self, i, j, rij, r):
+        """Pressure gradient pair term (eq. 4 'sum': P_j + P_i; Koshizuka 'min': P_j - Pmin_i is
+        applied by the caller through the offset); scaled by D/n0 outside."""
+        return self._pressure_of(j) * rij * w_ti(r, self.re_n) / (r * r)
+
+    @ti.func
+    def _grad_p(self, i):
+        """Pressure gradient at particle i. 'sum', eq. (4): D/n0 sum (P_j + P_i) r_ij W / r^2;
+        'min' (Koshizuka): D/n0 sum (P_j - Pmin_i) r_ij W / r^2, Pmin_i the least P over i and
+        its neighbours. Negative pressures are clipped to 0; dummies take no part."""
+        pi = ti.max(self.p[i], 0.0)
+        offset = pi
+        if ti.static(self.gradient_min):
+            offset = -ti.min(pi, self.nmin(i, self.re_n, 1e30, self._pair_pmin))
+        shape = self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_shape)
+        return self.c_grad * (self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim),
+                                        self._pair_grad) + offset * shape)
+
+    @ti.func
+    def _pair_lap_p(self, i, j, rij, r):
+        return (self.p[j] - self.p[i]) * w_ti(r, self.re_lap)
+
+    @ti.kernel
+    def _operators_of_p(self):
+        """Test hook: Laplacian (eq. 5) of the p field into div, gradient (eq. 4) into dv."""
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] != DUMMY:
+                self.div[i] = self.c_lap * self.nsum(i, self.re_lap, 0.0, self._pair_lap_p)
+                self.dv[i] = self._grad_p(i)
+
+    def operators_of(self, phi):
+        """(Laplacian, gradient) of a particle field phi at the current positions (for tests)."""
+        self.grid.build(self.x, self.active, self.kind)
+        self.p.from_numpy(np.asarray(phi, dtype=float))
+        self._operators_of_p()
+        return self.div.to_numpy(), self.dv.to_numpy()
+
+    def surface_at_rest(self):
+        """Number density and free-surface flags at the current positions, nothing moved (tests)."""
+        self.grid.build(self.x, self.active, self.kind)
+        self.vstar.copy_from(self.v)
+        self._density_surface()
+        return self.nd.to_numpy(), self.surf.to_numpy().astype(bool)
+
+    @ti.func
+    def _pair_shape(self, i, j, rij, r):
+        res = ti.Vector.zero(self.real, self.dim)
+        if self.kind[j] != DUMMY:
+            res = rij * w_ti(r, self.re_n) / (r * r)
+        return res
+
+    @ti.func
+    def _pair_crowd(self, i, j, rij, r):
+        return rij * w_ti(r, self.re_n) / (r * r)
+
+    @ti.func
+    def _pair_collide(self, i, j, rij, r):
+        dv = ti.Vector.zero(self.real, self.dim)
+        if r < self.col_dist and r > 0:
+            e = rij / r
+            vr = (self.v[j] - self.v[i]).dot(e)
+            if vr < 0.0:
+                share = 0.5
+                if self.kind[j] != FLUID:
+                    share = 1.0
+                dv = share * (1.0 + self.restitution) * vr * e
+        return dv
+
+    @ti.kernel
+    def _correct(self, dt: ti.f64, x_face: ti.f64):
+        for k in ti.static([S_UMAX, S_NSURF, S_NFLUID, S_NDOWN, S_FLUX]):
+            self.stats[k] = 0.0
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] == FLUID:
+                self.dv[i] = -dt / self.rho * self._grad_p(i)
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] == FLUID:
+                self.v[i] = self.vstar[i] + self.dv[i]
+                self.x[i] += dt * self.dv[i]
+        if ti.static(self.collision):
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n):
+                if self.active[i] and self.kind[i] == FLUID:
+                    self.dv[i] = self.nsum(i, self.col_dist, ti.Vector.zero(self.real, self.dim),
+                                           self._pair_collide)
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n):
+                if self.active[i] and self.kind[i] == FLUID:
+                    self.v[i] += self.dv[i]
+                    self.x[i] += dt * self.dv[i]
+        if ti.static(self.shifting > 0.0):
+            # particle shifting: dr_i = -beta l0^2 (D/n0) sum_j r_ij W / r^2 (away from crowding);
+            # surface particles move only along the surface (component along F removed)
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n):
+                if self.active[i] and self.kind[i] == FLUID:
+                    sh = self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_crowd)
+                    d = -self.shifting * self.l0 * self.l0 * self.c_grad * sh
+                    if self.surf[i]:
+                        f = self.c_grad * self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+                        nrm = f.norm()
+                        if nrm > 0:
+                            e = f / nrm
+                            d -= d.dot(e) * e
+                    self.dv[i] = d
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n):
+                if self.active[i] and self.kind[i] == FLUID:
+                    self.x[i] += self.dv[i]
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] == FLUID:
+                xi = self.x[i]
+                bad = not (all(ti.math.isnan(xi) == 0) and all(ti.math.isnan(self.v[i]) == 0) and
+                           all(ti.math.isinf(xi) == 0) and all(ti.math.isinf(self.v[i]) == 0))
+                if bad:
+                    ti.atomic_min(self.stats[S_NAN_IDX], i)
+                    self.stats[S_NAN_STAGE] = 3
+                    self.active[i] = 0
+                elif any(xi < self.box_lo_v) or any(xi > self.box_hi_v):
+                    self.active[i] = 0
+                    self.stats[S_ESCAPED] += 1.0
+                else:
+                    ti.atomic_max(self.stats[S_UMAX], self.v[i].norm())
+                    self.stats[S_NFLUID] += 1.0
+                    self.stats[S_NSURF] += ti.cast(self.surf[i], self.real)
+                    if ti.static(self.has_dam):
+                        if xi[0] > x_face:
+                            self.stats[S_NDOWN] += 1.0
+                        if ti.abs(xi[0] - x_face) < 0.5 * self.band:
+                            self.stats[S_FLUX] += self.v[i][0]
+
+    @ti.kernel
+    def _probes(self):
+        """Probe pressure = kernel-weighted mean of fluid and wall pressures within re_n (SPEC §4);
+        probe_dmin = distance to the nearest fluid particle (arrival)."""
+        for q in range(self.probe_x.shape[0]):
+            self.probe_p[q] = 0.0
+            self.probe_dmin[q] = 1e30
+        ti.loop_config(serialize=True)
+        for q in range(self.probe_x.shape[0]):
+            xq = self.probe_x[q]
+            sw = 0.0
+            sp = 0.0
+            dmin = 1e30
+            for i in range(self.n):
+                if self.active[i] and self.kind[i] != DUMMY:
+                    d = (self.x[i] - xq).norm()
+                    if self.kind[i] == FLUID:
+                        dmin = ti.min(dmin, d)
+                    if d < self.re_n:
+                        w = w_ti(d, self.re_n)
+                        sw += w
+                        sp += w * self.p[i]
+            if sw > 0:
+                self.probe_p[q] = sp / sw
+            self.probe_dmin[q] = dmin
+
+    # ================================================================== the step
+    def step(self, profile: bool = False):
+        """Advance one time step; returns the step's measures (dict)."""
+        dt = self.dt
+        t_new = self.t + dt
+        clock = _Clock(profile, self.stage_times)
+        self.grid.build(self.x, self.active, self.kind)
+        clock.lap("neighbours")
+        drop = speed = 0.0
+        if self.has_dam:
+            drop, speed = self.dam.drop(t_new), self.dam.speed(t_new)
+        self._predict(dt, drop, speed)
+        clock.lap("predictor")
+        self._density_surface()
+        clock.lap("density_surface")
+        self._assemble(dt)
+        clock.lap("ppe_assemble")
+        iters, res, conv = self.pcg.solve()
+        self._scatter_pressure()
+        clock.lap("ppe_solve")
+        self._correct(dt, self.x_face)
+        clock.lap("corrector")
+        if self.has_probes:
+            self._probes()
+            clock.lap("probes")
+        s = self.stats.to_numpy()
+        self.t = t_new
+        self.steps += 1
+        out = dict(t=self.t, dt=dt, courant=float(s[S_UMAX]) * dt / self.l0, cg_iters=iters,
+                   cg_residual=res, cg_converged=conv, n_surface=int(s[S_NSURF]),
+                   n_fluid_active=int(s[S_NFLUID]), n_escaped=int(s[S_ESCAPED]),
+                   umax=float(s[S_UMAX]), n_unknowns=int(s[S_NROWS]))
+        if self.has_dam:
+            out["n_down"] = int(s[S_NDOWN])
+            out["flux"] = float(s[S_FLUX]) * self.l0 ** self.dim / self.band
+        if self.has_probes:
+            out["probe_p"] = self.probe_p.to_numpy()[: len(self.case.probes)]
+            out["probe_dmin"] = self.probe_dmin.to_numpy()[: len(self.case.probes)]
+        if int(s[S_NAN_STAGE]) != 0:
+            raise SimulationError(f"NaN or Inf at step {self.steps} (t = {self.t:.6g} s), stage "
+                                  f"{NAN_STAGES[int(s[S_NAN_STAGE])]}, particle {int(s[S_NAN_IDX])}")
+        if self.grid.overflow[None] > 0:
+            raise SimulationError(
+                f"neighbour capacity exceeded at step {self.steps}: {self.grid.overflow[None]} particles have "
+                f"more than {self.grid.capacity} neighbours (max {self.grid.max_count[None]}); "
+                f"raise solver.max_neighbours")
+        self.last = out
+        return out
+
+    # ================================================================== host views
+    def snapshot(self):
+        return dict(t=self.t, x=self.x.to_numpy(), v=self.v.to_numpy(), p=self.p.to_numpy(),
+                    kind=self.kind.to_numpy(), active=self.active.to_numpy().astype(bool),
+                    is_dam=self.parts.is_dam.copy())
+
+    def counts(self):
+        k = self.parts.kind
+        return dict(n_total=int(self.n), n_fluid=int((k == FLUID).sum()), n_wall=int((k == WALL).sum()),
+                    n_dummy=int((k == DUMMY).sum()), n_dam=int(self.parts.is_dam.sum()))
+
+
+class _Clock:
+    def __init__(self, on, acc):
+        self.on, self.acc = on, acc
+        if on:
+            ti.sync()
+            self.t0 = time.perf_counter()
+
+    def lap(self, name):
+        if self.on:
+            ti.sync()
+            t = time.perf_counter()
+            self.acc[name] = self.acc.get(name, 0.0) + (t - self.t0)
+            self.t0 = t

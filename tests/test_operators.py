@@ -1,0 +1,112 @@
+"""Building blocks against exact values: kernel, n0 and lambda0, lattice operators."""
+import numpy as np
+import pytest
+import taichi as ti
+
+from taichi_mps.operators import lambda0_lattice, n0_lattice, weight, w_ti
+from taichi_mps.solver import MPSSolver
+
+from helpers import block_case
+
+
+def W(r, re):
+    return re / (0.85 * r + 0.15 * re) - 1.0
+
+
+def test_kernel_values_and_cutoff():
+    re = 2.1
+    assert weight(0.0, re) == pytest.approx(1 / 0.15 - 1, rel=1e-15)
+    assert weight(1.0, re) == pytest.approx(2.1 / (0.85 + 0.315) - 1, rel=1e-15)
+    assert weight(re, re) == 0.0                       # cut-off is exclusive
+    assert weight(re + 1e-9, re) == 0.0
+    assert weight(re * (1 - 1e-12), re) == pytest.approx(0.0, abs=1e-10)   # continuous at re
+    r = np.linspace(0, re, 50, endpoint=False)
+    assert np.all(np.diff(weight(r, re)) < 0)          # strictly decreasing inside
+
+
+def test_kernel_taichi_equals_numpy():
+    rs = np.linspace(0, 4, 41)
+    out = ti.field(ti.f64, len(rs))
+    rf = ti.field(ti.f64, len(rs))
+    rf.from_numpy(rs)
+
+    @ti.kernel
+    def k():
+        for i in range(len(rs)):
+            out[i] = w_ti(rf[i], 3.1)
+    k()
+    np.testing.assert_allclose(out.to_numpy(), weight(rs, 3.1), rtol=0, atol=1e-15)
+
+
+def test_n0_lambda0_2d_equal_hand_lattice_sums():
+    # re = 2.1: 4 neighbours at 1, 4 at sqrt 2, 4 at 2 (sqrt 5 > 2.1)
+    n0 = 4 * (W(1, 2.1) + W(2 ** 0.5, 2.1) + W(2, 2.1))
+    assert n0_lattice(2, 2.1) == pytest.approx(n0, rel=1e-14)
+    # re = 3.1: distances^2 1,2,4,5,8,9 with multiplicities 4,4,4,8,4,4
+    d2m = [(1, 4), (2, 4), (4, 4), (5, 8), (8, 4), (9, 4)]
+    s = sum(m * W(d ** 0.5, 3.1) for d, m in d2m)
+    s2 = sum(m * W(d ** 0.5, 3.1) * d for d, m in d2m)
+    assert n0_lattice(2, 3.1) == pytest.approx(s, rel=1e-14)
+    assert lambda0_lattice(2, 3.1) == pytest.approx(s2 / s, rel=1e-14)
+    # scaling with l0: n0 is dimensionless, lambda0 scales as l0^2
+    assert n0_lattice(2, 0.0062, 0.002) == pytest.approx(s, rel=1e-12)
+    assert lambda0_lattice(2, 0.0062, 0.002) == pytest.approx(s2 / s * 4e-6, rel=1e-12)
+
+
+def test_n0_3d_equal_hand_lattice_sum():
+    # re = 2.1 in 3D: 6 at 1, 12 at sqrt 2, 8 at sqrt 3, 6 at 2
+    n0 = 6 * W(1, 2.1) + 12 * W(2 ** 0.5, 2.1) + 8 * W(3 ** 0.5, 2.1) + 6 * W(2, 2.1)
+    assert n0_lattice(3, 2.1) == pytest.approx(n0, rel=1e-14)
+
+
+@pytest.fixture(scope="module")
+def block_solver():
+    # a 0.2 x 0.2 block well inside the tank: interior particles have full lattice supports
+    case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01)
+    return MPSSolver(case)
+
+
+def interior(s, margin):
+    x = s.parts.x
+    fl = s.parts.kind == 0
+    return fl & np.all((x > 0.1 + margin) & (x < 0.3 - margin), axis=1)
+
+
+def test_number_density_of_interior_particle_is_n0(block_solver):
+    s = block_solver
+    nd, _ = s.surface_at_rest()
+    sel = interior(s, 2.2 * s.l0)
+    assert sel.sum() > 50
+    np.testing.assert_allclose(nd[sel], s.n0, rtol=1e-12)
+
+
+def test_laplacian_of_r2_is_2d_on_lattice(block_solver):
+    s = block_solver
+    x = s.parts.x
+    lap, _ = s.operators_of((x ** 2).sum(axis=1))
+    sel = interior(s, 3.2 * s.l0)
+    # exact on a perfect lattice (the odd terms cancel pairwise): round-off only
+    np.testing.assert_allclose(lap[sel], 2 * s.dim, rtol=1e-9)
+
+
+@pytest.mark.parametrize("form", ["sum", "min"])
+def test_gradient_of_linear_field_is_its_slope(form):
+    case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__gradient=form)
+    s = MPSSolver(case)
+    x = s.parts.x
+    slope = np.array([300.0, -700.0])
+    phi = 1000.0 + x @ slope            # positive everywhere: no clipping
+    _, grad = s.operators_of(phi)
+    sel = interior(s, 2.2 * s.l0)
+    # exact on a lattice: D/n0 sum r r^T W / r^2 = I and sum r W / r^2 = 0 by symmetry
+    np.testing.assert_allclose(grad[sel], np.broadcast_to(slope, grad[sel].shape), rtol=1e-9)
+
+
+def test_free_surface_flags_mark_the_outer_layer_only(block_solver):
+    s = block_solver
+    _, surf = s.surface_at_rest()
+    x = s.parts.x
+    fl = s.parts.kind == 0
+    outer = fl & np.any((x < 0.1 + s.l0) | (x > 0.3 - s.l0), axis=1)
+    assert outer.sum() == 4 * 20 - 4
+    np.testing.assert_array_equal(surf[fl], outer[fl])
