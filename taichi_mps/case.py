@@ -86,13 +86,13 @@ class Model:
     wall_gamma: float = _opt(0.0, lo=-1.0, hi=1.0,
                              doc="gamma of wall-particle rows (negative = same as gamma); 0 drops the "
                                  "density term there, since walls cannot compress")
-    density_source: str = _opt("full", choices=("full", "compression"),
+    density_source: str = _opt("compression", choices=("full", "compression"),
                                doc="density term of eq. 7: 'full' uses n* - n0, 'compression' only "
                                    "max(n* - n0, 0) (a deficit near a free surface is no expansion)")
     surface_n_low: float = _opt(0.8, lo=0.0, hi=1.0, doc="surface if n* < this * n0")
     surface_n_high: float = _opt(0.97, lo=0.0, hi=1.0, doc="surface if n* < this * n0 and |F| > alpha")
     surface_alpha: float = _opt(0.5, lo=0.0, doc="threshold alpha on |F| (eq. 8)")
-    gradient: str = _opt("min", choices=("sum", "min"),
+    gradient: str = _opt("sum", choices=("sum", "min"),
                          doc="pressure gradient: 'sum' = paper eq. 4 (P_j + P_i); 'min' = Koshizuka (P_j - Pmin_i)")
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
     collision_distance: float = _opt(0.5, lo=0.0, hi=1.0, doc="collision distance [l0]")

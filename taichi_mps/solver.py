@@ -230,6 +230,13 @@ class MPSSolver:
         return pm
 
     # ================================================================== stages
+    @ti.func
+    def _flag_nan(self, i, stage):
+        """Record the first stage that produced a NaN/Inf and the lowest particle index there."""
+        if self.stats[S_NAN_STAGE] == 0 or self.stats[S_NAN_STAGE] == stage:
+            self.stats[S_NAN_STAGE] = stage
+            ti.atomic_min(self.stats[S_NAN_IDX], i)
+
     @ti.kernel
     def _predict(self, dt: ti.f64, drop_new: ti.f64, speed_new: ti.f64):
         g = ti.Vector.zero(self.real, self.dim)
@@ -244,8 +251,7 @@ class MPSSolver:
                                                  self._pair_visc)
                     self.vstar[i] = self.v[i] + dt * (self.nu * lap + g)
                     if not all(ti.math.isinf(self.vstar[i]) == 0) or not all(ti.math.isnan(self.vstar[i]) == 0):
-                        ti.atomic_min(self.stats[S_NAN_IDX], i)
-                        self.stats[S_NAN_STAGE] = 1
+                        self._flag_nan(i, 1)
                 else:
                     self.vstar[i] = self.v[i]
         ti.loop_config(serialize=self.serial)
@@ -350,8 +356,7 @@ class MPSSolver:
             if r >= 0:
                 self.p[i] = self.pcg.x[r]
                 if ti.math.isnan(self.p[i]) or ti.math.isinf(self.p[i]):
-                    ti.atomic_min(self.stats[S_NAN_IDX], i)
-                    self.stats[S_NAN_STAGE] = 2
+                    self._flag_nan(i, 2)
             else:
                 self.p[i] = 0.0
 
@@ -474,8 +479,7 @@ class MPSSolver:
                 bad = not (all(ti.math.isnan(xi) == 0) and all(ti.math.isnan(self.v[i]) == 0) and
                            all(ti.math.isinf(xi) == 0) and all(ti.math.isinf(self.v[i]) == 0))
                 if bad:
-                    ti.atomic_min(self.stats[S_NAN_IDX], i)
-                    self.stats[S_NAN_STAGE] = 3
+                    self._flag_nan(i, 3)
                     self.active[i] = 0
                 elif any(xi < self.box_lo_v) or any(xi > self.box_hi_v):
                     self.active[i] = 0

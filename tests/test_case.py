@@ -1,0 +1,85 @@
+"""Case files: every shipped case loads; every validation rule gives a clear error (exit 2)."""
+import subprocess
+import sys
+
+import pytest
+
+from taichi_mps.case import CaseError, case_to_toml, load_case
+from taichi_mps.cli import main
+
+from helpers import CASES, ROOT
+
+BASE = (CASES / "gradual_dam_2d.toml").read_text()
+
+
+@pytest.mark.parametrize("path", sorted(CASES.glob("*.toml")), ids=lambda p: p.name)
+def test_shipped_cases_load_and_round_trip(path, tmp_path):
+    case = load_case(path)
+    f = tmp_path / "c.toml"
+    f.write_text(case_to_toml(case))
+    assert load_case(f) == case
+
+
+def write(tmp_path, text):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    return f
+
+
+BAD = [
+    # (description, edit of the base file, words the message must contain)
+    ("unknown key", lambda s: s.replace("[dam]", "[dam]\nwidth = 3"), ["dam.width", "unknown key"]),
+    ("unknown table", lambda s: s + "\n[solverr]\ncg_tol = 1e-8\n", ["solverr", "unknown key"]),
+    ("wrong type", lambda s: s.replace("l0 = 0.002", 'l0 = "fine"'), ["domain.l0", "'fine'", "expected a number"]),
+    ("l0 <= 0", lambda s: s.replace("l0 = 0.002", "l0 = 0.0"), ["domain.l0", "0.0", "expected > 0"]),
+    ("dt <= 0", lambda s: s.replace("dt = 1e-4", "dt = -1e-4"), ["time.dt", "-0.0001", "expected > 0"]),
+    ("T < 0", lambda s: s.replace("T = 0.2", "T = -0.1"), ["dam.T", "-0.1", "expected >= 0"]),
+    ("gamma > 1", lambda s: s.replace("[time]", "[model]\ngamma = 1.5\n\n[time]"), ["model.gamma", "1.5", "expected <= 1"]),
+    ("gamma < 0", lambda s: s.replace("[time]", "[model]\ngamma = -0.5\n\n[time]"), ["model.gamma", "-0.5", "expected >= 0"]),
+    ("bool type", lambda s: s.replace("[time]", "[model]\ncollision = 1\n\n[time]"), ["model.collision", "true or false"]),
+    ("bad choice", lambda s: s.replace("[time]", "[model]\ngradient = \"diff\"\n\n[time]"), ["model.gradient", "'diff'", "one of"]),
+    ("water outside tank", lambda s: s.replace("max = [0.1, 0.2]", "max = [0.1, 0.5]"), ["water[0]", "inside the tank"]),
+    ("overlapping blocks", lambda s: s + "\n[[water]]\nmin = [0.05, 0.1]\nmax = [0.09, 0.15]\n", ["water[0] and water[1]", "overlap"]),
+    ("water overlaps dam", lambda s: s.replace("max = [0.1, 0.2]", "max = [0.104, 0.2]"), ["water[0] and dam", "overlap"]),
+    ("probe outside", lambda s: s.replace("position = [0.4, 0.05]", "position = [0.5, 0.05]"), ["probes[0].position", "inside the tank"]),
+    ("probe wrong length", lambda s: s.replace("position = [0.4, 0.05]", "position = [0.4]"), ["probes[0].position", "expected 2 numbers"]),
+    ("probe missing name", lambda s: s.replace('name = "P1"\n', ""), ["probes[0].name", "missing"]),
+    ("not toml", lambda s: s + "\n[[[", ["not valid TOML"]),
+    ("precision", lambda s: s.replace("[time]", "[solver]\nprecision = \"f16\"\n\n[time]"), ["solver.precision", "'f16'"]),
+]
+
+
+@pytest.mark.parametrize("desc,edit,words", BAD, ids=[b[0] for b in BAD])
+def test_bad_input_message_and_exit_code(desc, edit, words, tmp_path, capsys):
+    f = write(tmp_path, edit(BASE))
+    with pytest.raises(CaseError):
+        load_case(f)
+    out = tmp_path / "out"
+    code = main(["run", str(f), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    for w in words:
+        assert w in err, (w, err)
+    assert "Traceback" not in err
+    assert not out.exists()          # nothing done before the error
+
+
+def test_bad_input_from_the_command_line_is_exit_2_without_traceback(tmp_path):
+    f = write(tmp_path, BASE.replace("l0 = 0.002", "l0 = -1"))
+    r = subprocess.run([sys.executable, "-m", "taichi_mps", "run", str(f), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2
+    assert "domain.l0 = -1.0" in r.stderr and "expected > 0" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_bad_override_is_reported(tmp_path, capsys):
+    code = main(["run", str(CASES / "gradual_dam_2d.toml"), "--out", str(tmp_path / "o"), "--set", "dam.T=-1"])
+    assert code == 2 and "dam.T = -1.0" in capsys.readouterr().err
+
+
+def test_f32_with_too_small_tolerance_is_refused():
+    from taichi_mps.solver import MPSSolver
+    case = load_case(CASES / "hydrostatic_2d.toml", {"solver.precision": "f32", "domain.l0": 0.02})
+    with pytest.raises(CaseError, match="solver.cg_tol"):
+        MPSSolver(case)

@@ -1,0 +1,56 @@
+"""Dam withdrawal (eq. 9): exact crest drop and triangular speed profile."""
+import numpy as np
+import pytest
+
+from taichi_mps.dam import DamMotion
+from taichi_mps.solver import MPSSolver
+
+from helpers import case_file
+
+
+@pytest.mark.parametrize("T", [0.2, 0.5, 0.9])
+def test_crest_falls_by_exactly_zdd_at_T(T):
+    d = DamMotion(T, 0.2)
+    assert d.drop(T) == 0.2 and d.drop(2 * T) == 0.2 and d.drop(0.0) == 0.0
+    assert d.vmax == pytest.approx(2 * 0.2 / T, rel=1e-15)
+    # triangular profile: 0 at 0 and T, V_max at T/2, linear in between
+    assert d.speed(0.0) == 0.0 and d.speed(T) == pytest.approx(0.0, abs=1e-12)
+    assert d.speed(T / 2) == pytest.approx(d.vmax, rel=1e-14)
+    assert d.speed(T / 4) == pytest.approx(d.vmax / 2, rel=1e-14)
+    assert d.speed(3 * T / 4) == pytest.approx(d.vmax / 2, rel=1e-14)
+    assert d.speed(1.01 * T) == 0.0
+    # the drop is the integral of the speed (Simpson on the quadratic pieces is exact)
+    t = np.linspace(0, T, 2001)
+    v = np.array([d.speed(s) for s in t])
+    simpson = (t[1] - t[0]) / 3 * (v[0] + v[-1] + 4 * v[1:-1:2].sum() + 2 * v[2:-1:2].sum())
+    assert simpson == pytest.approx(0.2, rel=1e-12)
+    for s in np.linspace(0, T, 37):
+        tt = np.linspace(0, s, 2001)
+        vv = np.array([d.speed(q) for q in tt])
+        assert d.drop(s) == pytest.approx(np.trapz(vv, tt) if hasattr(np, "trapz") else np.trapezoid(vv, tt),
+                                          abs=1e-6)
+
+
+def test_instantaneous_dam_is_gone_at_t0():
+    d = DamMotion(0.0, 0.2)
+    assert d.instantaneous and d.drop(0.0) == 0.2 and d.speed(0.0) == 0.0
+    s = MPSSolver(case_file("dam_break_2d", **{"domain.l0": 0.01}))
+    act = s.active.to_numpy().astype(bool)
+    assert not act[s.parts.is_dam].any() and act[~s.parts.is_dam].all()
+
+
+def test_dam_particles_follow_the_prescribed_motion():
+    case = case_file("gradual_dam_2d", **{"domain.l0": 0.01, "dam.T": 0.01})
+    s = MPSSolver(case)
+    y0 = s.parts.x[s.parts.is_dam, 1]
+    for _ in range(50):                  # to t = T / 2
+        s.step()
+    y = s.x.to_numpy()[s.parts.is_dam, 1]
+    act = s.active.to_numpy().astype(bool)[s.parts.is_dam]
+    drop = s.dam.drop(s.t)
+    assert drop == pytest.approx(0.1, rel=1e-9)
+    np.testing.assert_allclose(y[act], y0[act] - drop, atol=1e-12)
+    np.testing.assert_array_equal(act, y0 - drop >= 0)     # below the floor: deactivated
+    for _ in range(60):                  # past T: the whole plate is gone
+        s.step()
+    assert not s.active.to_numpy().astype(bool)[s.parts.is_dam].any()

@@ -1,0 +1,77 @@
+"""Physics against exact values and data, at CI resolution (tolerances stated per test)."""
+import numpy as np
+import pytest
+
+from taichi_mps.measures import dam_break_validation, load_validation
+from taichi_mps.solver import MPSSolver
+
+from helpers import ROOT, case_file
+
+VALIDATION = ROOT.parent / "shared" / "data" / "validation"
+RHO_G_H = 1000.0 * 9.81 * 0.2
+
+
+@pytest.fixture(scope="module")
+def dam_break_008():
+    if not VALIDATION.is_dir():
+        pytest.skip(f"validation data not found at {VALIDATION}")
+    s = MPSSolver(case_file("dam_break_2d", **{"domain.l0": 0.008}))
+    return s, dam_break_validation(s, load_validation(VALIDATION), a=0.1)
+
+
+def test_dam_break_front_inside_the_published_band(dam_break_008):
+    # l0 = 0.008 (12 x 25 particles in the column): the band of M&M, K&O experiment and
+    # original MPS, widened by 5 % on each side as at full resolution; measured at l0 = 0.008
+    # every point lies inside with at least 4 % of the band's width to spare.
+    _, r = dam_break_008
+    assert len(r["front"]) == 11
+    for T, Z, lo, hi, *_ in r["front"]:
+        assert lo <= Z <= hi, (T, Z, lo, hi)
+
+
+def test_dam_break_residual_height_within_10_percent(dam_break_008):
+    # Martin & Moyce residual height up to tau = 2, 10 % as at full resolution
+    _, r = dam_break_008
+    assert len(r["height"]) == 9
+    for tau, H, H_mm in r["height"]:
+        assert abs(H / H_mm - 1) <= 0.10, (tau, H, H_mm)
+
+
+def test_dam_break_conserves_fluid(dam_break_008):
+    s, _ = dam_break_008
+    o = s.last
+    assert o["n_fluid_active"] + o["n_escaped"] == s.counts()["n_fluid"]
+
+
+@pytest.fixture(scope="module")
+def still_tank():
+    """0.4 x 0.2 m of water at rest, l0 = 0.008, to t = 1 s."""
+    s = MPSSolver(case_file("hydrostatic_2d", **{"domain.l0": 0.008}))
+    x0 = s.parts.x.copy()
+    ps = []
+    while s.t < 1.0 - 1e-9:
+        o = s.step()
+        if s.t > 0.8:
+            ps.append(o["probe_p"][0])
+    return s, x0, np.array(ps), o
+
+
+def test_still_tank_floor_pressure(still_tank):
+    # mean floor-centre pressure over the last 0.2 s within 5 % of rho g H at l0 = 0.008
+    # (3 % is the bar at l0 = 0.002/0.004; at 0.008 the surface row alone shifts H by 2 %)
+    _, _, ps, _ = still_tank
+    assert abs(ps.mean() / RHO_G_H - 1) < 0.05
+
+
+def test_still_tank_no_particle_crosses_a_wall(still_tank):
+    s, _, _, o = still_tank
+    x = s.x.to_numpy()[s.parts.kind == 0]
+    assert o["n_escaped"] == 0
+    assert x[:, 0].min() > 0 and x[:, 0].max() < 0.4 and x[:, 1].min() > 0
+
+
+@pytest.mark.xfail(strict=True, reason="known: the still tank does not settle with the current "
+                   "model (largest speed about 0.1 m/s at t = 1 s, SPEC §3 'Stability: known hazard')")
+def test_still_tank_stays_still(still_tank):
+    _, _, _, o = still_tank
+    assert o["umax"] < 0.05

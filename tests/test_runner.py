@@ -1,0 +1,100 @@
+"""The runner's outputs, refusals and failure reports; the scene-assembled stage list."""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from taichi_mps.cli import main
+from taichi_mps.runner import centred_difference, moving_average, run_case
+from taichi_mps.solver import MPSSolver, SimulationError
+
+from helpers import CASES, case_file
+
+
+def test_hydrostatic_scene_has_no_dam_or_discharge_stage():
+    s = MPSSolver(case_file("hydrostatic_2d", **{"domain.l0": 0.02}))
+    assert "dam" not in s.stage_names and "discharge" not in s.stage_names
+    assert "probes" in s.stage_names
+    g = MPSSolver(case_file("gradual_dam_2d", **{"domain.l0": 0.02}))
+    assert "dam" in g.stage_names and "discharge" in g.stage_names
+
+
+@pytest.mark.parametrize("path", sorted(CASES.glob("*.toml")), ids=lambda p: p.name)
+def test_every_case_runs_a_few_steps(path):
+    from taichi_mps.case import load_case
+    s = MPSSolver(load_case(path))
+    n_fluid = s.counts()["n_fluid"]
+    for _ in range(3):
+        o = s.step()
+    assert o["cg_converged"] and o["n_fluid_active"] == n_fluid
+    assert 0 < o["courant"] < 0.2
+    assert np.isfinite(s.p.to_numpy()).all()
+
+
+def test_run_writes_every_output(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["run", str(CASES / "gradual_dam_2d.toml"), "--out", str(out), "--set", "domain.l0=0.01",
+                 "--end-time", "0.01", "--frames-every", "0.005"])
+    assert code == 0
+    assert "stages: neighbours -> predictor -> dam" in capsys.readouterr().out
+    for f in ["case.toml", "stats.csv", "probes.csv", "discharge.csv", "summary.json"]:
+        assert (out / f).is_file(), f
+    assert sorted(p.name for p in (out / "frames").iterdir()) == ["000000.png", "000001.png", "000002.png"]
+    snaps = sorted((out / "snapshots").iterdir())
+    assert len(snaps) == 3
+    z = np.load(snaps[-1])
+    assert set(["t", "x", "v", "p", "kind"]) <= set(z.files) and z["x"].shape[1] == 2
+    rows = list(csv.reader(open(out / "stats.csv")))
+    assert rows[0][:7] == ["t", "dt", "courant", "cg_iters", "cg_residual", "cg_converged", "n_surface"]
+    assert len(rows) == 1 + 100
+    head = next(csv.reader(open(out / "probes.csv")))
+    assert head == ["t", "P1_raw", "P1_filtered"]
+    assert next(csv.reader(open(out / "discharge.csv")))[:3] == ["t", "Q", "V_down"]
+    s = json.loads((out / "summary.json").read_text())
+    for k in ["wall_time_s", "steps", "steps_per_s", "n_fluid", "n_total", "cg_iters_mean"]:
+        assert k in s
+    assert s["steps"] == 100 and s["status"] == "completed"
+    assert set(s["probes"]["P1"]) == {"arrival_time", "peak_filtered", "peak_time"}
+    # the resolved case reads back
+    from taichi_mps.case import load_case
+    assert load_case(out / "case.toml").domain.l0 == 0.01
+
+
+def test_run_refuses_a_non_empty_directory(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    keep = out / "precious.txt"
+    keep.write_text("keep me")
+    code = main(["run", str(CASES / "hydrostatic_2d.toml"), "--out", str(out), "--end-time", "0.001"])
+    assert code == 2 and "--force" in capsys.readouterr().err
+    assert keep.read_text() == "keep me"
+    code = main(["run", str(CASES / "hydrostatic_2d.toml"), "--out", str(out), "--end-time", "0.0005",
+                 "--set", "domain.l0=0.02", "--force", "--no-frames"])
+    assert code == 0 and (out / "summary.json").exists()
+
+
+def test_nan_stops_the_run_naming_step_stage_and_particle():
+    s = MPSSolver(case_file("hydrostatic_2d", **{"domain.l0": 0.02}))
+    v = s.v.to_numpy()
+    v[7, 0] = np.nan
+    s.v.from_numpy(v)
+    s.grid.build(s.x, s.active, s.kind)
+    near = set(s.grid.nbr.to_numpy()[7, :s.grid.count.to_numpy()[7]]) | {7}
+    with pytest.raises(SimulationError, match=r"NaN or Inf at step 1 .*stage predictor, particle \d+") as e:
+        s.step()
+    assert int(str(e.value).rsplit(" ", 1)[1]) in near
+
+
+def test_courant_limit_stops_with_a_clear_message(tmp_path):
+    case = case_file("dam_break_2d", **{"domain.l0": 0.01, "time.courant_max": 0.001})
+    s = run_case(case, tmp_path / "r", end_time=0.05, render=False, log=lambda *a: None)
+    assert s["status"] == "failed" and "Courant number" in s["message"] and "time.courant_max" in s["message"]
+    assert (tmp_path / "r" / "summary.json").exists()
+
+
+def test_filters():
+    y = np.array([0, 0, 3, 0, 0], float)
+    np.testing.assert_allclose(moving_average(y, 3), [0, 1, 1, 1, 0])
+    t = np.arange(0, 1.0001, 0.01)
+    np.testing.assert_allclose(centred_difference(t, 2 * t, 0.05), 2.0, rtol=1e-9)
