@@ -87,6 +87,7 @@ class MPSSolver:
         self.dam = DamMotion(case.dam.T, case.zdd) if self.has_dam else None
         self.x_face = (case.dam.x + case.dam.thickness_layers * d.l0) if self.has_dam else 0.0
         self.band = case.output.discharge_band * d.l0
+        self.sink = (d.wall_layers + d.dummy_layers) * d.l0
 
         # ---- fields: particle state
         real = self.real
@@ -134,13 +135,16 @@ class MPSSolver:
             self.probe_x.from_numpy(np.array([p.position for p in case.probes], dtype=float))
 
         # ---- initial state
-        self.x.from_numpy(self.parts.x.astype(np.float64))
-        self.x0.from_numpy(self.parts.x.astype(np.float64))
-        self.kind.from_numpy(self.parts.kind.astype(np.int32))
-        self.is_dam.from_numpy(self.parts.is_dam.astype(np.int32))
+        x_init = self.parts.x.astype(np.float64).copy()
+        self.x0.from_numpy(x_init)
         act = np.ones(N, np.int32)
         if self.has_dam and self.dam.instantaneous:
-            act[self.parts.is_dam] = 0
+            # T = 0: the plate is at its final place at t = 0 (only its part in the floor stays)
+            x_init[self.parts.is_dam, 1] -= self.dam.zdd
+            act[self.parts.is_dam & (x_init[:, 1] < -self.sink)] = 0
+        self.x.from_numpy(x_init)
+        self.kind.from_numpy(self.parts.kind.astype(np.int32))
+        self.is_dam.from_numpy(self.parts.is_dam.astype(np.int32))
         self.active.from_numpy(act)
         self.t = 0.0
         self.dt = case.time.dt
@@ -265,7 +269,7 @@ class MPSSolver:
                         self.x[i][1] = self.x0[i][1] - drop_new
                         self.v[i][1] = -speed_new
                         self.vstar[i][1] = -speed_new
-                        if self.x[i][1] < 0.0:
+                        if self.x[i][1] < -self.sink:
                             self.active[i] = 0
 
     @ti.kernel
