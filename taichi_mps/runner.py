@@ -139,6 +139,7 @@ def run_case(case: Case, out: Path, *, end_time=None, frames_every=None, force=F
     status, message = "completed", ""
     prog = Progress(end_time)
     cg_iters = []
+    not_converged = 0
     t_loop = time.perf_counter()
 
     def write_frame():
@@ -161,6 +162,7 @@ def run_case(case: Case, out: Path, *, end_time=None, frames_every=None, force=F
                               f"{o['cg_residual']:.4e}", int(o["cg_converged"]), o["n_surface"],
                               o["n_fluid_active"], o["n_escaped"]])
             cg_iters.append(o["cg_iters"])
+            not_converged += 0 if o["cg_converged"] else 1
             rec_t.append(o["t"])
             if probes:
                 rec_pp.append(o["probe_p"])
@@ -198,13 +200,7 @@ def run_case(case: Case, out: Path, *, end_time=None, frames_every=None, force=F
                    n_escaped=int(solver.last.get("n_escaped", 0)),
                    cg_iters_mean=float(np.mean(cg_iters)) if cg_iters else 0.0,
                    cg_iters_max=int(np.max(cg_iters)) if cg_iters else 0,
-                   cg_not_converged=0, stages=solver.stage_names, probes={})
-    # non-converged steps, read back from stats
-    try:
-        data = np.genfromtxt(out / "stats.csv", delimiter=",", names=True)
-        summary["cg_not_converged"] = int(np.sum(np.atleast_1d(data["cg_converged"]) == 0)) if data.size else 0
-    except Exception:
-        pass
+                   cg_not_converged=not_converged, stages=solver.stage_names, probes={})
     if probes and len(t_arr):
         pp, pd = np.array(rec_pp), np.array(rec_pd)
         nwin = max(1, int(round(case.output.probe_filter / case.time.dt)))
