@@ -33,7 +33,7 @@ def bench(case, steps=1100, warmup=100, threads=None):
     med = float(np.median(per_step))
     return dict(case=case.name, n_total=c["n_total"], n_fluid=c["n_fluid"], threads=threads,
                 precision=case.solver.precision, cg_tol=case.solver.cg_tol,
-                serial_loops=solver.serial, measured_steps=len(per_step), first_step_s=first,
+                serial_loops=solver.serial, serial_cg=solver.serial_cg, preconditioner=solver.pcg.preconditioner, measured_steps=len(per_step), first_step_s=first,
                 median_ms_per_step=1e3 * med, mean_ms_per_step=1e3 * float(np.mean(per_step)),
                 us_per_particle_step=1e6 * med / c["n_total"],
                 cg_iters_per_step=float(np.mean(iters)), stage_ms=stages)

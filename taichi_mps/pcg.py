@@ -1,12 +1,30 @@
-"""Jacobi-preconditioned conjugate gradient in Taichi for the sign-flipped PPE (SPEC §3.5).
+"""Preconditioned conjugate gradient in Taichi for the sign-flipped PPE (SPEC §3.5).
 
-The matrix is held row-wise: ``diag[r]`` and up to ``capacity`` off-diagonal entries
-``(col[r, k], val[r, k])``; ``nrows`` rows are in use. Convergence: ||b - A x|| <= tol ||b||.
+The matrix is stored row by row in one pair of flat arrays (``col``, ``val``): row r owns the
+segment [beg[r], uend[r]), holds its off-diagonal entries with col < r ("lower") at
+[beg[r], beg[r] + nlo[r]) and those with col > r ("upper") at [ubeg[r], uend[r]), and its
+diagonal in ``diag[r]``; ``nrows`` rows are in use. The caller (the PPE assembly) sizes each
+segment by the particle's neighbour count and fills lower entries from the front and upper ones
+from the back, so a triangular sweep reads a contiguous run and a product streams through
+memory (about twice as fast on the CPU as padded rows). Convergence: ||b - A x|| <= tol ||b||.
 
 Two execution modes share the per-row code: *serial* runs the whole solve in one kernel
 launch (fastest on the CPU for scenes of a few thousand unknowns, where each parallel task
 costs more in thread wake-ups than its arithmetic), *parallel* launches one kernel per
 ``check_every`` iterations with the CG scalars kept in fields (GPUs, large scenes).
+
+Preconditioners: ``"jacobi"`` (both modes) and ``"ssor"`` (serial mode only): symmetric SOR,
+M = (D/w + L) (D/w)^-1 (D/w + U), applied with Eisenstat's trick (Eisenstat 1981, SIAM J. Sci.
+Stat. Comput. 2:1). CG then runs on the split system A^ = (D/w + L)^-1 A (D/w + U)^-1 with the
+preconditioner z = (D/w) r^, and one product A^ v costs one backward and one forward triangular
+sweep, together the work of a single product A v:
+
+    t = (D/w + U)^-1 v,   A^ v = t + (D/w + L)^-1 (v + (D - 2D/w) t).
+
+The solution is carried untransformed (x += alpha t), and convergence is tested on the true
+residual r = (D/w + L) r^ every ``check_every`` iterations, so the criterion is the same as
+Jacobi's. The rows' order matters to SSOR: the caller numbers them lexicographically (by height,
+then x), which on the PPE of a dam break needs about a third of Jacobi's iterations.
 """
 
 import taichi as ti
@@ -16,7 +34,17 @@ RZ, RR, BB, PQ, ALPHA, BETA, RZNEW, TOL2 = range(8)
 
 @ti.data_oriented
 class PCG:
-    def __init__(self, n_max, capacity, real, serial, tol, max_iter, check_every=4):
+    def __init__(self, n_max, capacity, real, serial, tol, max_iter, check_every=4,
+                 preconditioner="jacobi", omega=1.6):
+        if preconditioner not in ("jacobi", "ssor"):
+            raise ValueError(f"preconditioner {preconditioner!r}: expected 'jacobi' or 'ssor'")
+        if preconditioner == "ssor" and not serial:
+            raise ValueError("the 'ssor' preconditioner needs serial loops (CPU); use 'jacobi' in parallel mode")
+        if not 0.0 < omega < 2.0:
+            raise ValueError(f"SSOR omega = {omega}: expected 0 < omega < 2")
+        self.preconditioner = preconditioner
+        self.ssor = preconditioner == "ssor"
+        self.omega = float(omega)
         self.n_max = int(n_max)
         self.capacity = int(capacity)
         self.serial = bool(serial)
@@ -24,9 +52,12 @@ class PCG:
         self.max_iter = int(max_iter)
         self.check_every = int(check_every)
         self.nrows = ti.field(ti.i32, ())
-        self.col = ti.field(ti.i32, (n_max, capacity))
-        self.val = ti.field(real, (n_max, capacity))
-        self.nnz = ti.field(ti.i32, n_max)
+        self.col = ti.field(ti.i32, n_max * capacity)
+        self.val = ti.field(real, n_max * capacity)
+        self.beg = ti.field(ti.i32, n_max)
+        self.nlo = ti.field(ti.i32, n_max)
+        self.ubeg = ti.field(ti.i32, n_max)
+        self.uend = ti.field(ti.i32, n_max)
         self.diag = ti.field(real, n_max)
         self.b = ti.field(real, n_max)
         self.x = ti.field(real, n_max)
@@ -34,6 +65,10 @@ class PCG:
         self.z = ti.field(real, n_max)
         self.p = ti.field(real, n_max)
         self.q = ti.field(real, n_max)
+        if self.ssor:
+            self.t = ti.field(real, n_max)
+            self.dinv = ti.field(real, n_max)   # w / D
+            self.y = ti.field(real, n_max)
         self.s = ti.field(real, 8)
         self.iters = ti.field(ti.i32, ())
         self.done = ti.field(ti.i32, ())
@@ -43,10 +78,49 @@ class PCG:
     @ti.func
     def _apply(self, i, v: ti.template()):
         """(A v)_i."""
-        acc = self.diag[i] * v[i]
-        for k in range(self.nnz[i]):
-            acc += self.val[i, k] * v[self.col[i, k]]
+        return self.diag[i] * v[i] + self._lower_dot(i, v) + self._upper_dot(i, v)
+
+    @ti.func
+    def _lower_dot(self, i, v: ti.template()):
+        """sum over j < i of A_ij v_j."""
+        acc = 0.0
+        for k in range(self.beg[i], self.beg[i] + self.nlo[i]):
+            acc += self.val[k] * v[self.col[k]]
         return acc
+
+    @ti.func
+    def _upper_dot(self, i, v: ti.template()):
+        """sum over j > i of A_ij v_j."""
+        acc = 0.0
+        for k in range(self.ubeg[i], self.uend[i]):
+            acc += self.val[k] * v[self.col[k]]
+        return acc
+
+    def set_rows(self, rows, diag):
+        """Load a matrix from Python: rows[r] = list of (col, value) off-diagonal entries (tests)."""
+        import numpy as np
+        m = len(rows)
+        beg, nlo, ubeg, uend = (np.zeros(self.n_max, np.int32) for _ in range(4))
+        col = np.zeros(self.n_max * self.capacity, np.int32)
+        val = np.zeros(self.n_max * self.capacity)
+        k = 0
+        for r, entries in enumerate(rows):
+            lo = [e for e in entries if e[0] < r]
+            up = [e for e in entries if e[0] > r]
+            beg[r] = k
+            nlo[r] = len(lo)
+            for c, v in lo + up:
+                col[k], val[k] = c, v
+                k += 1
+            ubeg[r] = beg[r] + len(lo)
+            uend[r] = k
+        for f, a in ((self.beg, beg), (self.nlo, nlo), (self.ubeg, ubeg), (self.uend, uend), (self.col, col),
+                     (self.val, val)):
+            f.from_numpy(a)
+        d = np.zeros(self.n_max)
+        d[:m] = diag
+        self.diag.from_numpy(d)
+        self.nrows[None] = m
 
     @ti.func
     def _init_row(self, i):
@@ -137,6 +211,89 @@ class PCG:
                     self.p[i] = self.z[i] + bt * self.p[i]
             self._finish()
 
+    # ------------------------------------------------------------------ serial SSOR (Eisenstat)
+    @ti.func
+    def _true_rr(self, m, w):
+        """|r|^2 of the true residual r = (D/w + L) r^ (r^ held in r)."""
+        rr = 0.0
+        for i in range(m):
+            ri = self.diag[i] / w * self.r[i] + self._lower_dot(i, self.r)
+            rr += ri * ri
+        return rr
+
+    @ti.kernel
+    def _solve_ssor(self):
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            m = self.nrows[None]
+            w = self.omega
+            self._start()
+            bb = 0.0
+            rr = 0.0
+            for i in range(m):
+                self.dinv[i] = w / self.diag[i]
+            for i in range(m):
+                ri = self.b[i] - self._apply(i, self.x)
+                bb += self.b[i] * self.b[i]
+                rr += ri * ri
+                self.q[i] = ri
+            tol2 = self.tol * self.tol * bb
+            if bb == 0.0:
+                for i in range(m):
+                    self.x[i] = 0.0
+                self.done[None] = 1
+            elif rr <= tol2:
+                self.done[None] = 1
+            # r^ = (D/w + L)^-1 r ; z = (D/w) r^ ; p = z
+            rz = 0.0
+            for i in range(m):
+                rh = (self.q[i] - self._lower_dot(i, self.r)) * self.dinv[i]
+                self.r[i] = rh
+                self.z[i] = rh * self.diag[i] / w
+                self.p[i] = self.z[i]
+                rz += rh * self.z[i]
+            beta = 0.0
+            it = 0
+            while self.done[None] == 0:
+                # t = (D/w + U)^-1 p, with p = z + beta p folded in (row m-1 first)
+                for k in range(m):
+                    i = m - 1 - k
+                    pi = self.z[i] + beta * self.p[i]
+                    self.p[i] = pi
+                    self.t[i] = (pi - self._upper_dot(i, self.t)) * self.dinv[i]
+                # y = (D/w + L)^-1 (p + (D - 2D/w) t); q = t + y; pq = p.q
+                pq = 0.0
+                for i in range(m):
+                    di = self.diag[i]
+                    yi = (self.p[i] + (di - 2.0 * di / w) * self.t[i] - self._lower_dot(i, self.y)) * self.dinv[i]
+                    self.y[i] = yi
+                    pq += self.p[i] * (self.t[i] + yi)
+                alpha = 0.0
+                if pq > 0.0:
+                    alpha = rz / pq
+                rznew = 0.0
+                for i in range(m):
+                    self.x[i] += alpha * self.t[i]
+                    rh = self.r[i] - alpha * (self.t[i] + self.y[i])
+                    self.r[i] = rh
+                    self.z[i] = rh * self.diag[i] / w
+                    rznew += rh * self.z[i]
+                beta = 0.0
+                if rz > 0.0:
+                    beta = rznew / rz
+                rz = rznew
+                it += 1
+                if pq <= 0.0 or it >= self.max_iter:
+                    self.done[None] = 1
+                elif it % self.check_every == 0:
+                    if self._true_rr(m, w) <= tol2:
+                        self.done[None] = 1
+            self.iters[None] = it
+            res = 0.0
+            if bb > 0.0:
+                res = ti.sqrt(self._true_rr(m, w) / bb)
+            self.residual[None] = res
+
     # ------------------------------------------------------------------ parallel
     @ti.kernel
     def _init_parallel(self):
@@ -170,7 +327,9 @@ class PCG:
 
     def solve(self):
         """Solve A x = b from the current x (warm start). Returns (iterations, residual, converged)."""
-        if self.serial:
+        if self.ssor:
+            self._solve_ssor()
+        elif self.serial:
             self._solve_serial()
         else:
             self._init_parallel()

@@ -31,6 +31,7 @@ S_UMAX, S_NSURF, S_NFLUID, S_ESCAPED, S_NAN_IDX, S_NAN_STAGE, S_NDOWN, S_FLUX, S
 N_STATS = 9
 NAN_STAGES = {1: "predictor", 2: "pressure", 3: "corrector"}
 BIG = 2 ** 30
+SERIAL_LIMIT = 60000
 
 
 class SimulationError(RuntimeError):
@@ -52,7 +53,13 @@ class MPSSolver:
         self.real = ti.f64 if case.solver.precision == "f64" else ti.f32
         self.parts = particles if particles is not None else build_particles(case)
         self.n = N = self.parts.n
-        self.serial = (N < 60000) if serial is None else bool(serial)
+        cfg = ti.lang.impl.current_cfg()
+        on_cpu = cfg.arch in (ti.x64, ti.arm64)
+        # serial loops on the CPU below SERIAL_LIMIT particles: there each parallel task costs more in
+        # thread-pool wake-ups than its arithmetic (measured: README, speed). The PCG runs serially on
+        # every CPU (SSOR sweeps are sequential and beat parallel Jacobi), in parallel elsewhere.
+        self.serial = (on_cpu and N < SERIAL_LIMIT) if serial is None else bool(serial)
+        self.serial_cg = on_cpu if serial is None else bool(serial)
         if case.solver.precision == "f32" and case.solver.cg_tol < 1e-6:
             raise CaseError(f"solver.cg_tol = {case.solver.cg_tol} with solver.precision = 'f32': "
                             f"expected >= 1e-6 (f32 cannot reach a smaller relative residual)")
@@ -110,7 +117,6 @@ class MPSSolver:
         self.active = ti.field(ti.i32, N)
         self.surf = ti.field(ti.i32, N)
         self.dv = ti.Vector.field(D, real, N)
-        self.stats = ti.field(real, N_STATS)
 
         # ---- neighbour grid
         lo, hi = case.tank_box()
@@ -129,16 +135,30 @@ class MPSSolver:
         self.box_hi_v = ti.Vector(list(self.box_hi), dt=real)
 
         # ---- pressure solver
-        self.pcg = PCG(N, cap, real, self.serial, case.solver.cg_tol, case.solver.cg_max_iter,
-                       case.solver.cg_check_every)
+        pre = case.solver.preconditioner
+        if pre == "auto":
+            pre = "ssor" if self.serial_cg else "jacobi"
+        if pre == "ssor" and not self.serial_cg:
+            raise CaseError("solver.preconditioner = 'ssor': expected 'jacobi' or 'auto' on this backend, "
+                            "since SSOR sweeps are sequential and run on the CPU only")
+        self.pcg = PCG(N, cap, real, self.serial_cg, case.solver.cg_tol, case.solver.cg_max_iter,
+                       case.solver.cg_check_every, pre, case.solver.ssor_omega)
         self.row_of = ti.field(ti.i32, N)
         self.part_of = ti.field(ti.i32, N)
+        self.row_room = ti.field(ti.i32, N)          # non-dummy neighbours within re_lap: a row's entries
+        self.re_pass = max(self.re_n, self.re_lap)
+        # the order the PPE rows are numbered in: by height, then x (re-sorted every reorder_every steps)
+        self.order = ti.field(ti.i32, N)
+        self.order.from_numpy(np.arange(N, dtype=np.int32))
+        self.reorder_every = case.solver.reorder_every if self.pcg.ssor else 0
 
         # ---- probes
         n_pr = max(1, len(case.probes))
         self.probe_x = ti.Vector.field(D, real, n_pr)
-        self.probe_p = ti.field(real, n_pr)
-        self.probe_dmin = ti.field(real, n_pr)
+        # the step's measures and, after them, the probes' pressures and nearest-fluid distances:
+        # one field, so the host reads a step's results in one transfer
+        self.n_pr = n_pr
+        self.stats = ti.field(real, N_STATS + 2 * n_pr)
         if self.has_probes:
             self.probe_x.from_numpy(np.array([p.position for p in case.probes], dtype=float))
 
@@ -208,17 +228,8 @@ class MPSSolver:
         return (self.v[j] - self.v[i]) * w_ti(r, self.re_lap)
 
     @ti.func
-    def _pair_n(self, i, j, rij, r):
-        """Number density n_i = sum W(r_ij)."""
-        return w_ti(r, self.re_n)
-
-    @ti.func
     def _pair_is_surface(self, i, j, rij, r):
         return self.surf[j]
-
-    @ti.func
-    def _pair_count(self, i, j, rij, r):
-        return 1
 
     @ti.func
     def _pair_f(self, i, j, rij, r):
@@ -226,21 +237,25 @@ class MPSSolver:
         return -rij * w_ti(r, self.re_n) / r
 
     @ti.func
-    def _pair_div(self, i, j, rij, r):
-        """Divergence: (u*_j - u*_i).(r_j - r_i) W / r^2 (scaled by D/n0 outside)."""
-        return (self.vstar[j] - self.vstar[i]).dot(rij) * w_ti(r, self.re_n) / (r * r)
+    def _pair_dsurf(self, i, j, rij, r):
+        """The number density, F (eq. 8), divergence and neighbour-count terms in one pass (within
+        re_n): (W, (r_i - r_j) W / r, (u*_j - u*_i).(r_j - r_i) W / r^2, 1), and the count of
+        non-dummy neighbours within re_lap (the room the particle's PPE row needs)."""
+        res = ti.Vector.zero(self.real, self.dim + 4)
+        if r < self.re_n:
+            w = w_ti(r, self.re_n)
+            res[0] = w
+            for a in ti.static(range(self.dim)):
+                res[1 + a] = -rij[a] * w / r
+            res[self.dim + 1] = (self.vstar[j] - self.vstar[i]).dot(rij) * w / (r * r)
+            res[self.dim + 2] = 1.0
+        if self.kind[j] != DUMMY:
+            res[self.dim + 3] = 1.0
+        return res
 
     @ti.func
     def _pair_has_fluid(self, i, j, rij, r):
         return ti.cast(self.kind[j] == FLUID, ti.i32)
-
-    @ti.func
-    def _pressure_of(self, j):
-        """Pressure seen by the gradient: clipped at 0, none from dummies."""
-        pj = 0.0
-        if self.kind[j] != DUMMY:
-            pj = ti.max(self.p[j], 0.0)
-        return pj
 
     @ti.func
     def _pair_pmin(self, i, j, rij, r):
@@ -297,14 +312,18 @@ class MPSSolver:
         for i in range(self.n):
             self.surf[i] = 0
             if self.active[i] and self.kind[i] != DUMMY:
-                ni = self.nsum(i, self.re_n, 0.0, self._pair_n)
-                f = self.c_grad * self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+                acc = self.nsum(i, self.re_pass, ti.Vector.zero(self.real, self.dim + 4), self._pair_dsurf)
+                self.row_room[i] = ti.cast(acc[self.dim + 3], ti.i32)
+                ni = acc[0]
+                f = ti.Vector.zero(self.real, self.dim)
+                for a in ti.static(range(self.dim)):
+                    f[a] = self.c_grad * acc[1 + a]
                 self.nd[i] = ni
                 self.fnorm[i] = f.norm()
-                self.div[i] = self.c_grad * self.nsum(i, self.re_n, 0.0, self._pair_div)
+                self.div[i] = self.c_grad * acc[self.dim + 1]
                 s = 0
                 if ti.static(self.count_low > 0):
-                    if self.nsum(i, self.re_n, 0, self._pair_count) < self.count_low:
+                    if acc[self.dim + 2] < self.count_low:
                         s = 1
                 if ni < self.n_low:
                     s = 1
@@ -330,10 +349,16 @@ class MPSSolver:
         ti.loop_config(serialize=True)
         for _ in range(1):
             m = 0
-            for i in range(self.n):
+            seg = 0
+            for k in range(self.n):
+                i = self.order[k]
                 if self.row_of[i] > 0:
                     self.row_of[i] = m
                     self.part_of[m] = i
+                    # the row's segment of the matrix arrays: room for every listed neighbour
+                    self.pcg.beg[m] = seg
+                    seg += self.row_room[i]
+                    self.pcg.uend[m] = seg
                     m += 1
                 else:
                     self.row_of[i] = -1
@@ -345,7 +370,8 @@ class MPSSolver:
             i = self.part_of[r]
             xi = self.x[i]
             diag = 0.0
-            cnt = 0
+            lo = self.pcg.beg[r]
+            up = self.pcg.uend[r]
             for k in range(self.grid.count[i]):
                 j = self.grid.nbr[i, k]
                 if self.kind[j] != DUMMY and self.active[j]:
@@ -357,11 +383,16 @@ class MPSSolver:
                         if rj >= 0 or self.surf[j] == 1:
                             w = self.c_lap * w_ti(dist, self.re_lap)
                             diag += w
-                            if rj >= 0:
-                                self.pcg.col[r, cnt] = rj
-                                self.pcg.val[r, cnt] = -w
-                                cnt += 1
-            self.pcg.nnz[r] = cnt
+                            if rj >= 0 and rj < r:           # lower entries from the front
+                                self.pcg.col[lo] = rj
+                                self.pcg.val[lo] = -w
+                                lo += 1
+                            elif rj > r:                     # upper entries from the back
+                                up -= 1
+                                self.pcg.col[up] = rj
+                                self.pcg.val[up] = -w
+            self.pcg.nlo[r] = lo - self.pcg.beg[r]
+            self.pcg.ubeg[r] = up
             self.pcg.diag[r] = diag * (1.0 + 1e-12)
             gi = g
             if self.kind[i] == WALL:
@@ -389,12 +420,6 @@ class MPSSolver:
                 self.p[i] = 0.0
 
     @ti.func
-    def _pair_grad(self, i, j, rij, r):
-        """Pressure gradient pair term (eq. 4 'sum': P_j + P_i; Koshizuka 'min': P_j - Pmin_i is
-        applied by the caller through the offset); scaled by D/n0 outside."""
-        return self._pressure_of(j) * rij * self._grad_weight(r)
-
-    @ti.func
     def _grad_weight(self, r):
         """g(r) of the gradient C sum (P_j + P_i) r_ij g(r): W(r)/r^2 (eq. 4), or sqrt(re/r - 1)/r."""
         g = 0.0
@@ -414,9 +439,23 @@ class MPSSolver:
         offset = pi
         if ti.static(self.gradient_min):
             offset = -ti.min(pi, self.nmin(i, self.re_grad, 1e30, self._pair_pmin))
-        shape = self.nsum(i, self.re_grad, ti.Vector.zero(self.real, self.dim), self._pair_shape)
-        return self.c_gradp * (self.nsum(i, self.re_grad, ti.Vector.zero(self.real, self.dim),
-                                         self._pair_grad) + offset * shape)
+        both = self.nsum(i, self.re_grad, ti.Vector.zero(self.real, 2 * self.dim), self._pair_grad_shape)
+        g = ti.Vector.zero(self.real, self.dim)
+        for a in ti.static(range(self.dim)):
+            g[a] = both[a] + offset * both[self.dim + a]
+        return self.c_gradp * g
+
+    @ti.func
+    def _pair_grad_shape(self, i, j, rij, r):
+        """(P_j r_ij g(r), r_ij g(r)) in one pass; dummies take no part in either."""
+        res = ti.Vector.zero(self.real, 2 * self.dim)
+        if self.kind[j] != DUMMY:
+            gr = self._grad_weight(r)
+            pj = ti.max(self.p[j], 0.0)
+            for a in ti.static(range(self.dim)):
+                res[a] = pj * rij[a] * gr
+                res[self.dim + a] = rij[a] * gr
+        return res
 
     @ti.func
     def _pair_lap_p(self, i, j, rij, r):
@@ -443,13 +482,6 @@ class MPSSolver:
         self.vstar.copy_from(self.v)
         self._density_surface()
         return self.nd.to_numpy(), self.surf.to_numpy().astype(bool)
-
-    @ti.func
-    def _pair_shape(self, i, j, rij, r):
-        res = ti.Vector.zero(self.real, self.dim)
-        if self.kind[j] != DUMMY:
-            res = rij * self._grad_weight(r)
-        return res
 
     @ti.func
     def _pair_crowd(self, i, j, rij, r):
@@ -536,28 +568,38 @@ class MPSSolver:
     @ti.kernel
     def _probes(self):
         """Probe pressure = kernel-weighted mean of fluid and wall pressures within re_n (SPEC §4);
-        probe_dmin = distance to the nearest fluid particle (arrival)."""
-        for q in range(self.probe_x.shape[0]):
-            self.probe_p[q] = 0.0
-            self.probe_dmin[q] = 1e30
+        the nearest-fluid distance = distance to the nearest fluid particle (arrival), searched in the probe's and
+        the adjacent grid cells (1e30 when none is there: nearer than a cell size, >= re + skin)."""
         ti.loop_config(serialize=True)
         for q in range(self.probe_x.shape[0]):
             xq = self.probe_x[q]
             sw = 0.0
             sp = 0.0
             dmin = 1e30
-            for i in range(self.n):
-                if self.active[i] and self.kind[i] != DUMMY:
-                    d = (self.x[i] - xq).norm()
-                    if self.kind[i] == FLUID:
-                        dmin = ti.min(dmin, d)
-                    if d < self.re_n:
-                        w = w_ti(d, self.re_n)
-                        sw += w
-                        sp += w * self.p[i]
+            ci = self.grid.cell_coord(xq)
+            for off in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim)))):
+                cc = ci + off
+                inside = True
+                for a in ti.static(range(self.dim)):
+                    if cc[a] < 0 or cc[a] >= self.grid.dims_v[a]:
+                        inside = False
+                if inside:
+                    c = self.grid.cell_index(cc)
+                    for k in range(self.grid.cell_start[c], self.grid.cell_start[c + 1]):
+                        i = self.grid.sorted[k]
+                        if self.active[i] and self.kind[i] != DUMMY:
+                            d = (self.x[i] - xq).norm()
+                            if self.kind[i] == FLUID:
+                                dmin = ti.min(dmin, d)
+                            if d < self.re_n:
+                                w = w_ti(d, self.re_n)
+                                sw += w
+                                sp += w * self.p[i]
+            pq = 0.0
             if sw > 0:
-                self.probe_p[q] = sp / sw
-            self.probe_dmin[q] = dmin
+                pq = sp / sw
+            self.stats[N_STATS + q] = pq
+            self.stats[N_STATS + self.n_pr + q] = dmin
 
     # ================================================================== the step
     def step(self, profile: bool = False):
@@ -565,6 +607,8 @@ class MPSSolver:
         dt = self.dt
         t_new = self.t + dt
         clock = _Clock(profile, self.stage_times)
+        if self.reorder_every and self.steps % self.reorder_every == 0:
+            self.sort_rows()
         self.grid.build(self.x, self.active, self.kind)
         clock.lap("neighbours")
         drop = speed = 0.0
@@ -595,8 +639,9 @@ class MPSSolver:
             out["n_down"] = int(s[S_NDOWN])
             out["flux"] = float(s[S_FLUX]) * self.l0 ** self.dim / self.band
         if self.has_probes:
-            out["probe_p"] = self.probe_p.to_numpy()[: len(self.case.probes)]
-            out["probe_dmin"] = self.probe_dmin.to_numpy()[: len(self.case.probes)]
+            k = len(self.case.probes)
+            out["probe_p"] = s[N_STATS:N_STATS + k].copy()
+            out["probe_dmin"] = s[N_STATS + self.n_pr:N_STATS + self.n_pr + k].copy()
         if int(s[S_NAN_STAGE]) != 0:
             raise SimulationError(f"NaN or Inf at step {self.steps} (t = {self.t:.6g} s), stage "
                                   f"{NAN_STAGES[int(s[S_NAN_STAGE])]}, particle {int(s[S_NAN_IDX])}")
@@ -607,6 +652,11 @@ class MPSSolver:
                 f"raise solver.max_neighbours")
         self.last = out
         return out
+
+    def sort_rows(self):
+        """Number the PPE rows lexicographically: by height (z in 3D), then y, then x."""
+        x = self.x.to_numpy()
+        self.order.from_numpy(np.lexsort(x.T).astype(np.int32))
 
     # ================================================================== host views
     def snapshot(self):

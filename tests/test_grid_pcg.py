@@ -66,43 +66,72 @@ def random_spd(n, rng, k=6):
     return A
 
 
-@pytest.mark.parametrize("serial", [True, False])
-def test_pcg_equals_dense_solve(serial):
+def load_dense(solver, A):
+    rows = [[(j, A[i, j]) for j in np.nonzero(A[i])[0] if j != i] for i in range(A.shape[0])]
+    solver.set_rows(rows, np.diag(A).copy())
+
+
+@pytest.mark.parametrize("serial,pre", [(True, "jacobi"), (False, "jacobi"), (True, "ssor")])
+def test_pcg_equals_dense_solve(serial, pre):
     rng = np.random.default_rng(7)
     n, cap = 300, 40
     A = random_spd(n, rng)
     b = rng.standard_normal(n)
-    solver = PCG(n, cap, ti.f64, serial, tol=1e-13, max_iter=5000, check_every=3)
-    col = np.zeros((n, cap), np.int32)
-    val = np.zeros((n, cap))
-    nnz = np.zeros(n, np.int32)
-    for i in range(n):
-        js = [j for j in np.nonzero(A[i])[0] if j != i]
-        nnz[i] = len(js)
-        col[i, :len(js)] = js
-        val[i, :len(js)] = A[i, js]
-    solver.col.from_numpy(col)
-    solver.val.from_numpy(val)
-    solver.nnz.from_numpy(nnz)
-    solver.diag.from_numpy(np.diag(A).copy())
+    solver = PCG(n, cap, ti.f64, serial, tol=1e-13, max_iter=5000, check_every=3, preconditioner=pre)
+    load_dense(solver, A)
     solver.b.from_numpy(b)
     solver.x.fill(0.0)
-    solver.nrows[None] = n
     it, res, ok = solver.solve()
     x = solver.x.to_numpy()
     ref = np.linalg.solve(A, b)
+    # the residual the solver reports is the true one: recompute it from x
+    true_res = np.linalg.norm(b - A @ x) / np.linalg.norm(b)
     assert ok and res <= 1e-13 and it > 5
+    assert abs(true_res - res) <= 1e-14
     assert np.linalg.norm(x - ref) / np.linalg.norm(ref) < 1e-10
     # warm start from the solution: converged at once
     it2, _, ok2 = solver.solve()
     assert ok2 and it2 <= 1
 
 
+def test_ssor_needs_fewer_iterations_than_jacobi_on_a_lattice_laplacian():
+    """On the 5-point Laplacian of a 40 x 40 grid with a Dirichlet edge, in lexicographic order,
+    SSOR (omega 1.6) must need well under half of Jacobi's iterations (theory: O(h^-1/2) against
+    O(h^-1)); a wrong Eisenstat transform converges slowly or not at all."""
+    k = 40
+    n = k * k
+    A = np.zeros((n, n))
+    for i in range(k):
+        for j in range(k):
+            r = i * k + j
+            A[r, r] = 4.0
+            for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                if 0 <= i + di < k and 0 <= j + dj < k:
+                    A[r, (i + di) * k + j + dj] = -1.0
+    b = np.ones(n)
+    its = {}
+    for pre in ("jacobi", "ssor"):
+        solver = PCG(n, 8, ti.f64, True, tol=1e-8, max_iter=5000, check_every=1, preconditioner=pre)
+        load_dense(solver, A)
+        solver.b.from_numpy(b)
+        solver.x.fill(0.0)
+        it, res, ok = solver.solve()
+        assert ok
+        assert np.allclose(solver.x.to_numpy(), np.linalg.solve(A, b), rtol=1e-6)
+        its[pre] = it
+    assert its["ssor"] < 0.5 * its["jacobi"], its
+
+
+def test_pcg_rejects_ssor_in_parallel_mode():
+    with pytest.raises(ValueError, match="serial"):
+        PCG(4, 2, ti.f64, False, tol=1e-8, max_iter=10, preconditioner="ssor")
+
+
 def test_pcg_zero_rhs_gives_zero():
-    solver = PCG(4, 2, ti.f64, True, tol=1e-8, max_iter=10)
-    solver.diag.fill(2.0)
-    solver.b.fill(0.0)
-    solver.x.fill(5.0)
-    solver.nrows[None] = 4
-    it, res, ok = solver.solve()
-    assert ok and it == 0 and np.all(solver.x.to_numpy() == 0.0)
+    for pre in ("jacobi", "ssor"):
+        solver = PCG(4, 2, ti.f64, True, tol=1e-8, max_iter=10, preconditioner=pre)
+        solver.set_rows([[], [], [], []], np.full(4, 2.0))
+        solver.b.fill(0.0)
+        solver.x.fill(5.0)
+        it, res, ok = solver.solve()
+        assert ok and it == 0 and np.all(solver.x.to_numpy() == 0.0)

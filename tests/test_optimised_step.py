@@ -1,0 +1,56 @@
+"""The optimised step against plain references: SSOR against Jacobi PCG on a moving scene, and the
+grid-searched probes against a brute-force sum over all particles."""
+import numpy as np
+import pytest
+
+from helpers import case_file
+from taichi_mps.kinds import DUMMY, FLUID
+from taichi_mps.operators import weight
+from taichi_mps.solver import MPSSolver
+
+
+def _run(pre, steps=60):
+    # the gradual dam break at a coarse l0, CG solved far below the physics' sensitivity
+    case = case_file("gradual_dam_2d", **{"domain.l0": 0.008, "solver.preconditioner": pre,
+                                         "solver.cg_tol": 1e-12, "time.dt": 5e-4})
+    s = MPSSolver(case)
+    for _ in range(steps):
+        o = s.step()
+        assert o["cg_converged"]
+    return s
+
+
+def test_ssor_step_equals_jacobi_step():
+    """Both preconditioners solve the same PPE to a relative residual of 1e-12, so after 60 steps
+    (0.03 s, the water falling and the dam moving) positions may differ only by round-off carried
+    through the solve: 1e-9 m is 1e-7 l0; pressures within 1e-6 of their scale rho g H."""
+    a, b = _run("jacobi"), _run("ssor")
+    assert a.pcg.preconditioner == "jacobi" and b.pcg.preconditioner == "ssor"
+    act = a.active.to_numpy().astype(bool)
+    assert np.array_equal(act, b.active.to_numpy().astype(bool))
+    dx = np.abs(a.x.to_numpy()[act] - b.x.to_numpy()[act]).max()
+    dp = np.abs(a.p.to_numpy()[act] - b.p.to_numpy()[act]).max()
+    assert dx < 1e-9, dx
+    assert dp < 1e-6 * 1000 * 9.81 * 0.2, dp
+
+
+def test_probes_equal_brute_force_sum():
+    s = _run("auto", steps=20)
+    snap = s.snapshot()
+    x, p, kind, act = snap["x"], snap["p"], snap["kind"], snap["active"]
+    s._probes()
+    got = s.stats.to_numpy()
+    from taichi_mps.solver import N_STATS
+    for q, pr in enumerate(s.case.probes):
+        xq = np.array(pr.position)
+        use = act & (kind != DUMMY)
+        d = np.linalg.norm(x[use] - xq, axis=1)
+        w = weight(d, s.re_n)
+        expect = (w * p[use]).sum() / w.sum() if w.sum() > 0 else 0.0
+        assert got[N_STATS + q] == pytest.approx(expect, rel=1e-12, abs=1e-9), pr.name
+        fl = act & (kind == FLUID)
+        dmin = np.linalg.norm(x[fl] - xq, axis=1).min()
+        if dmin < s.grid.cell:        # the grid search sees every particle nearer than a cell
+            assert got[N_STATS + s.n_pr + q] == pytest.approx(dmin, rel=1e-12), pr.name
+        else:
+            assert got[N_STATS + s.n_pr + q] >= s.grid.cell
