@@ -94,7 +94,7 @@ class Model:
     wall_gamma: float = _opt(0.0, lo=-1.0, hi=1.0,
                              doc="gamma of wall-particle rows (negative = same as gamma); 0 drops the "
                                  "density term there, since walls cannot compress")
-    density_source: str = _opt("compression", choices=("full", "compression", "interior"),
+    density_source: str = _opt("interior", choices=("full", "compression", "interior"),
                                doc="density term of eq. 7: 'full' uses n* - n0, 'compression' only "
                                    "max(n* - n0, 0) (a deficit near a free surface is no expansion), "
                                    "'interior' n* - n0 where no neighbour within re_n is on the surface, "
