@@ -44,8 +44,12 @@ def build_parser():
     rs.add_argument("--end-time", type=_positive(float), default=None, help="new end time [s]")
     rs.add_argument("--checkpoint-every", type=_positive(float), default=None, metavar="S")
 
-    b = sub.add_parser("bench", help="time steps without output")
-    b.add_argument("case")
+    b = sub.add_parser("bench", help="time steps without output (or the benchmark suite: --suite)")
+    b.add_argument("case", nargs="?", default=None, help="case file (not with --suite)")
+    b.add_argument("--suite", action="store_true",
+                   help="run the benchmark suite (2D l0 = 0.002 and 0.001, 3D), each configuration in its own process")
+    b.add_argument("--cases", default="cases", help="with --suite: the directory of the case files (default cases)")
+    b.add_argument("--only", action="append", default=None, metavar="NAME", help="with --suite: only this entry")
     b.add_argument("--steps", type=_positive(int), default=1100, help="last measured step (default 1100)")
     b.add_argument("--warmup", type=int, default=100, help="steps before measuring (default 100)")
     b.add_argument("--threads", type=_positive(int), default=None)
@@ -69,6 +73,14 @@ def build_parser():
     w.add_argument("--checkpoint-every", type=_positive(float), default=None, metavar="S",
                    help="checkpoint each run every S simulated seconds; a rerun of the sweep resumes them")
 
+    st = sub.add_parser("study", help="studies: accuracy (error against run time)")
+    st.add_argument("which", choices=["accuracy"])
+    st.add_argument("--out", required=True, help="where the table, plot and notes go (e.g. renders/accuracy)")
+    st.add_argument("--runs", default="runs/accuracy", help="where each configuration's result goes (resumable)")
+    st.add_argument("--workers", type=_positive(int), default=2, help="configurations at once (default 2)")
+    st.add_argument("--cases", default="cases", help="directory of the case files (default cases)")
+    st.add_argument("--data", default="../shared/data/validation",
+                    help="directory of the validation tables (Martin & Moyce, Koshizuka & Oka)")
     rp = sub.add_parser("report", help="figures and tables of a gradual dam-break sweep")
     rp.add_argument("sweep_dir")
     rp.add_argument("--out", required=True, help="where the figures, summary.csv and REPORT.md go")
@@ -118,11 +130,45 @@ def main(argv=None):
             init_taichi(args.arch, args.threads, case.solver.precision)
             from .runner import resume_run
             return _finish(resume_run(out, end_time=args.end_time, checkpoint_every=args.checkpoint_every))
+        if args.command == "study":
+            from .study import SCENES, run_accuracy
+            for f in SCENES.values():
+                if not (Path(args.cases) / f).is_file():
+                    print(f"error: --cases {args.cases}: no {f} there", file=sys.stderr)
+                    return 2
+            if not (Path(args.data) / "martin_moyce_1952_n2_2.csv").is_file():
+                print(f"error: --data {args.data}: no martin_moyce_1952_n2_2.csv there", file=sys.stderr)
+                return 2
+            run_accuracy(args.cases, args.data, args.runs, args.out, workers=args.workers,
+                         log=lambda m: print(m, file=sys.stderr, flush=True))
+            print(f"accuracy study written to {args.out}")
+            return 0
         if args.command == "report":
             from .report import make_report
             make_report(Path(args.sweep_dir), Path(args.out))
             print(f"report written to {args.out}")
             return 0
+        if args.command == "bench" and args.suite:
+            if args.case is not None:
+                print("error: bench --suite takes no case file", file=sys.stderr)
+                return 2
+            from .bench import SUITE, run_suite, suite_table
+            names = [s[0] for s in SUITE]
+            for n in args.only or []:
+                if n not in names:
+                    print(f"error: --only {n!r}: expected one of {', '.join(names)}", file=sys.stderr)
+                    return 2
+            for s in SUITE:
+                if not (Path(args.cases) / s[1]).is_file():
+                    print(f"error: --cases {args.cases}: no {s[1]} there", file=sys.stderr)
+                    return 2
+            res = run_suite(args.cases, arch=args.arch, out_json=args.json, only=args.only,
+                            log=lambda m: print(m, file=sys.stderr, flush=True))
+            print(suite_table(res))
+            return 0
+        if args.command == "bench" and args.case is None:
+            print("error: bench needs a case file (or --suite)", file=sys.stderr)
+            return 2
         case = load_case(args.case, parse_overrides(args.set))
         if args.command == "sweep":
             from .sweep import parse_params, sweep
@@ -152,7 +198,8 @@ def main(argv=None):
             print_bench(res)
             if args.json:
                 import json
-                Path(args.json).write_text(json.dumps(res, indent=2))
+                from .runner import atomic_write_text
+                atomic_write_text(Path(args.json), json.dumps(res, indent=2))
             return 0
     except CaseError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -72,7 +72,7 @@ def dam_break_validation(solver, data, a, t_end_T=None, log=None):
     mmh = dict((round(t, 6), h) for t, h in data["mm_height"])
     for t_ev, what, val in events:
         while solver.t < t_ev - 1e-12:
-            solver.step()
+            solver.adapt_dt(solver.step())
         snap = solver.snapshot()
         if what == "front":
             Z = surge_front(snap, l0, solver.re_n) / a

@@ -326,17 +326,7 @@ class Runner:
                 if case.dam is not None:
                     self.rec_nd.append(o["n_down"])
                     self.rec_fx.append(o["flux"])
-                if case.time.adaptive:
-                    dt_new = min(case.time.dt, case.time.courant_target * l0 / max(o["umax"], 1e-30))
-                    if dt_new < case.time.dt_min:
-                        raise SimulationError(
-                            f"adaptive dt would fall to {dt_new:.3g} s, below time.dt_min = {case.time.dt_min} at "
-                            f"t = {o['t']:.5f} s (step {solver.steps}, u_max = {o['umax']:.3g} m/s)")
-                    solver.dt = dt_new
-                elif o["courant"] > case.time.courant_max:
-                    raise SimulationError(
-                        f"Courant number {o['courant']:.3f} exceeds time.courant_max = {case.time.courant_max} "
-                        f"at t = {o['t']:.5f} s (step {solver.steps}); reduce time.dt or set time.adaptive = true")
+                solver.adapt_dt(o)
                 if solver.t >= self.next_frame - 1e-9:
                     self.write_frame()
                 if solver.t >= self.next_checkpoint - 1e-12:

@@ -577,7 +577,7 @@ class MPSSolver:
             sp = 0.0
             dmin = 1e30
             ci = self.grid.cell_coord(xq)
-            for off in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim)))):
+            for off in ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim))):   # a loop, not unrolled: compiles fast
                 cc = ci + off
                 inside = True
                 for a in ti.static(range(self.dim)):
@@ -653,10 +653,27 @@ class MPSSolver:
         self.last = out
         return out
 
+    def adapt_dt(self, o):
+        """After a step (its measures o): with time.adaptive, dt = min(time.dt, courant_target l0 / u_max),
+        stopping below dt_min; otherwise stop when the Courant number passes courant_max."""
+        tm = self.case.time
+        if tm.adaptive:
+            dt_new = min(tm.dt, tm.courant_target * self.l0 / max(o["umax"], 1e-30))
+            if dt_new < tm.dt_min:
+                raise SimulationError(
+                    f"adaptive dt would fall to {dt_new:.3g} s, below time.dt_min = {tm.dt_min} at "
+                    f"t = {o['t']:.5f} s (step {self.steps}, u_max = {o['umax']:.3g} m/s)")
+            self.dt = dt_new
+        elif o["courant"] > tm.courant_max:
+            raise SimulationError(
+                f"Courant number {o['courant']:.3f} exceeds time.courant_max = {tm.courant_max} "
+                f"at t = {o['t']:.5f} s (step {self.steps}); reduce time.dt or set time.adaptive = true")
+
     def sort_rows(self):
-        """Number the PPE rows lexicographically: by height (z in 3D), then y, then x."""
+        """Number the PPE rows lexicographically: by height y, then (3D) z, then x."""
         x = self.x.to_numpy()
-        self.order.from_numpy(np.lexsort(x.T).astype(np.int32))
+        keys = [x[:, a] for a in range(self.dim) if a != 1] + [x[:, 1]]     # the last key sorts first
+        self.order.from_numpy(np.lexsort(keys).astype(np.int32))
 
     # ================================================================== host views
     def snapshot(self):

@@ -1,0 +1,302 @@
+"""`taichi-mps study accuracy`: error against run time over resolution, CG tolerance and precision.
+
+Every configuration runs in its own process (Taichi is initialised once per process) and writes
+its result as one JSON file under the runs directory; a rerun skips the configurations already
+done, so an interrupted study resumes. The measured scenes:
+
+- the instantaneous dam break (``cases/dam_break_2d.toml``, adaptive dt): the surge front at the
+  Martin & Moyce times (1.2 <= Z <= 3.5) against Martin & Moyce and against the original MPS
+  curve (Koshizuka & Oka 1996), and the residual height against Martin & Moyce (tau <= 2);
+- the still tank (``cases/hydrostatic_2d.toml``) to ``HYDRO_END`` s: the floor probe's mean
+  pressure over the last 0.2 s against rho g H, and its standard deviation there (noise).
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+L0S = (0.008, 0.004, 0.002, 0.001)
+TOLS = (1e-4, 1e-6, 1e-8)
+PRECISIONS = ("f64", "f32")
+F32_MIN_TOL = 1e-6           # f32 cannot reach a smaller relative residual (the solver refuses it)
+HYDRO_END = 0.5              # [s] the still tank's duration in the study
+NOISE_WINDOW = 0.2           # [s] mean and noise of the floor pressure over the run's last 0.2 s
+SCENES = {"dam_break": "dam_break_2d.toml", "hydrostatic": "hydrostatic_2d.toml"}
+
+
+def configurations(l0s=L0S, tols=TOLS, precisions=PRECISIONS):
+    """(scene, l0, precision, tol) of the study; f32 only with tol >= 1e-6."""
+    out = []
+    for scene in SCENES:
+        for l0 in l0s:
+            for prec in precisions:
+                for tol in tols:
+                    if prec == "f32" and tol < F32_MIN_TOL:
+                        continue
+                    out.append((scene, l0, prec, tol))
+    return out
+
+
+def config_name(scene, l0, prec, tol):
+    return f"{scene}_l0={l0:g}_{prec}_tol={tol:g}"
+
+
+# ---------------------------------------------------------------------------------- one configuration
+def measure_dam_break(case, data):
+    import taichi as ti
+    from .measures import dam_break_validation
+    from .solver import MPSSolver
+    t0 = time.perf_counter()
+    s = MPSSolver(case)
+    s.step()
+    ti.sync()
+    first = time.perf_counter() - t0
+    s.adapt_dt(s.last)
+    t1 = time.perf_counter()
+    res = dam_break_validation(s, data, a=case.water[0].max[0] - case.water[0].min[0])
+    loop = time.perf_counter() - t1
+    f = np.array([r[:2] + r[4:] for r in res["front"]])      # T, Z, Z_mm, Z_ko, Z_mps
+    h = np.array(res["height"])                               # tau, H, H_mm
+    e_mm = np.abs(f[:, 1] - f[:, 2]) / f[:, 2]
+    e_mps = np.abs(f[:, 1] - f[:, 4]) / f[:, 4]
+    e_h = np.abs(h[:, 1] - h[:, 2]) / h[:, 2]
+    return dict(first_step_s=first, loop_s=loop, steps=s.steps, n_total=s.n, t_end=s.t,
+                front_mm_mean=float(e_mm.mean()), front_mm_max=float(e_mm.max()),
+                front_mps_mean=float(e_mps.mean()), front_mps_max=float(e_mps.max()),
+                height_max=float(e_h.max()), front=f.tolist(), height=h.tolist())
+
+
+def measure_hydrostatic(case, end):
+    import taichi as ti
+    from .solver import MPSSolver
+    t0 = time.perf_counter()
+    s = MPSSolver(case)
+    o = s.step()
+    ti.sync()
+    first = time.perf_counter() - t0
+    ts, ps = [o["t"]], [o["probe_p"][0]]
+    t1 = time.perf_counter()
+    while s.t < end - 1e-9:
+        o = s.step()
+        s.adapt_dt(o)
+        ts.append(o["t"])
+        ps.append(o["probe_p"][0])
+    loop = time.perf_counter() - t1
+    ts, ps = np.array(ts), np.array(ps)
+    w = ts > end - NOISE_WINDOW
+    depth = max(wb.max[1] for wb in case.water) - min(wb.min[1] for wb in case.water)
+    ref = case.fluid.rho * case.fluid.gravity * depth
+    umax = s.last["umax"]
+    return dict(first_step_s=first, loop_s=loop, steps=s.steps, n_total=s.n, t_end=s.t,
+                floor_p_mean=float(ps[w].mean()), floor_p_ref=ref,
+                floor_p_err=float(abs(ps[w].mean() - ref) / ref), p_noise=float(ps[w].std()), umax_end=umax)
+
+
+def run_config(spec):
+    """In a fresh process: initialise Taichi, run one configuration, return its result dict."""
+    from .backend import init_taichi
+    from .case import load_case
+    from .measures import load_validation
+    from .solver import SimulationError
+    scene, l0, prec, tol = spec["scene"], spec["l0"], spec["precision"], spec["tol"]
+    init_taichi("cpu", spec.get("threads", 1), prec)
+    ov = {"domain.l0": l0, "solver.precision": prec, "solver.cg_tol": tol}
+    if scene == "dam_break":
+        ov["time.adaptive"] = True
+    else:
+        ov["time.end_time"] = HYDRO_END
+    case = load_case(Path(spec["cases"]) / SCENES[scene], ov)
+    out = dict(name=config_name(scene, l0, prec, tol), scene=scene, l0=l0, precision=prec, tol=tol,
+               threads=spec.get("threads", 1), status="completed", message="")
+    t0 = time.perf_counter()
+    try:
+        if scene == "dam_break":
+            out.update(measure_dam_break(case, load_validation(spec["data"])))
+        else:
+            out.update(measure_hydrostatic(case, HYDRO_END))
+    except SimulationError as e:
+        out.update(status="stopped", message=str(e))
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _child(spec, runs_dir):
+    """Run one configuration in a subprocess; its result lands in runs_dir/NAME.json."""
+    name = config_name(spec["scene"], spec["l0"], spec["precision"], spec["tol"])
+    path = Path(runs_dir) / f"{name}.json"
+    log = Path(runs_dir) / f"{name}.log"
+    cmd = [sys.executable, "-m", "taichi_mps.study", json.dumps(spec), str(path)]
+    with open(log, "w") as f:
+        rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    if rc != 0 or not path.is_file():
+        tail = [ln for ln in log.read_text().splitlines() if ln.strip()][-1:]
+        return dict(name=name, status="failed", message=f"exit code {rc}: {' '.join(tail)}")
+    return json.loads(path.read_text())
+
+
+def run_accuracy(cases_dir, data_dir, runs_dir, out_dir, workers=1, configs=None, log=print):
+    """Run every configuration not yet done (in `workers` processes at a time), then write the outputs."""
+    runs_dir = Path(runs_dir)
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    configs = configurations() if configs is None else configs
+    todo = []
+    for scene, l0, prec, tol in configs:
+        if not (runs_dir / f"{config_name(scene, l0, prec, tol)}.json").is_file():
+            todo.append(dict(scene=scene, l0=l0, precision=prec, tol=tol, threads=1,
+                             cases=str(Path(cases_dir).resolve()), data=str(Path(data_dir).resolve())))
+    log(f"accuracy study: {len(configs)} configurations, {len(todo)} to run, {workers} at a time")
+    # the largest first, so the long runs do not end up alone at the end
+    todo.sort(key=lambda s: (s["l0"], s["scene"] != "hydrostatic"))
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
+        futs = {ex.submit(_child, s, runs_dir): s for s in todo}
+        for f in as_completed(futs):
+            r = f.result()
+            log(f"  {r['name']}: {r['status']}" + (f" in {r['wall_s']:.0f} s" if "wall_s" in r else "")
+                + (f" ({r['message']})" if r.get("message") else ""))
+    results = [json.loads((runs_dir / f"{config_name(*c)}.json").read_text()) for c in configs
+               if (runs_dir / f"{config_name(*c)}.json").is_file()]
+    return write_accuracy(results, Path(out_dir), workers)
+
+
+# ---------------------------------------------------------------------------------- outputs
+CSV_COLUMNS = ["scene", "l0", "precision", "tol", "status", "n_total", "steps", "wall_s", "first_step_s",
+               "loop_s", "front_mm_mean", "front_mm_max", "front_mps_mean", "front_mps_max", "height_max",
+               "floor_p_err", "p_noise", "message"]
+
+
+def pareto(times, errors):
+    """Indices of the points no other point beats in both run time and error (sorted by time)."""
+    idx = sorted(range(len(times)), key=lambda i: (times[i], errors[i]))
+    front, best = [], math.inf
+    for i in idx:
+        if errors[i] < best:
+            front.append(i)
+            best = errors[i]
+    return front
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return "" if v is None else str(v)
+
+
+def recommend(rows, err_key, ref_tol=1e-8):
+    """For each l0: the fastest (precision, tol) whose error is within 10 % (relative) or 0.1
+    percentage point of the f64 / 1e-8 run's at that l0. Returns {l0: row}."""
+    out = {}
+    for l0 in sorted({r["l0"] for r in rows}):
+        at = [r for r in rows if r["l0"] == l0 and r["status"] == "completed"]
+        ref = [r for r in at if r["precision"] == "f64" and r["tol"] == ref_tol]
+        if not ref:
+            continue
+        e0 = ref[0][err_key]
+        ok = [r for r in at if r[err_key] <= max(1.1 * e0, e0 + 1e-3)]
+        out[l0] = min(ok, key=lambda r: r["loop_s"])
+    return out
+
+
+def _row_md(r):
+    def pct(k, nd=1):
+        v = r.get(k)
+        return f"{100 * v:.{nd}f} %" if v is not None else "–"
+    done = r["status"] == "completed"
+    db = r["scene"] == "dam_break" and done
+    hy = r["scene"] == "hydrostatic" and done
+    cells = [r["scene"], f"{r['l0']:g}", r["precision"], f"{r['tol']:g}", str(r.get("n_total", "–")),
+             f"{r['loop_s']:.1f}" if "loop_s" in r else "–",
+             f"{r['first_step_s']:.1f}" if "first_step_s" in r else "–",
+             f"{pct('front_mm_mean')} / {pct('front_mm_max')}" if db else "–",
+             f"{pct('front_mps_mean')} / {pct('front_mps_max')}" if db else "–",
+             pct("height_max") if db else "–",
+             pct("floor_p_err", 2) if hy else "–",
+             f"{r['p_noise']:.1f}" if hy else "–",
+             r["status"] + (f": {r['message']}" if r.get("message") else "")]
+    return "| " + " | ".join(cells) + " |"
+
+
+def write_accuracy(results, out, workers):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from .runner import atomic_write_text
+    out.mkdir(parents=True, exist_ok=True)
+    rows = sorted(results, key=lambda r: (r["scene"], -r["l0"], r["precision"], -r["tol"]))
+    body = [",".join(CSV_COLUMNS)] + [",".join(_fmt(r.get(k)).replace(",", ";") for k in CSV_COLUMNS) for r in rows]
+    atomic_write_text(out / "accuracy.csv", "\n".join(body) + "\n")
+
+    panels = [("dam_break", "front_mps_mean", "dam break: mean front error vs the original MPS curve"),
+              ("dam_break", "front_mm_mean", "dam break: mean front error vs Martin & Moyce"),
+              ("hydrostatic", "floor_p_err", "still tank: floor-pressure error vs rho g H")]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    colours = {0.008: "tab:blue", 0.004: "tab:green", 0.002: "tab:orange", 0.001: "tab:red"}
+    markers = {("f64", 1e-4): "v", ("f64", 1e-6): "s", ("f64", 1e-8): "o", ("f32", 1e-4): "1", ("f32", 1e-6): "x"}
+    for ax, (scene, key, title) in zip(axes, panels):
+        pts = [r for r in rows if r["scene"] == scene and r["status"] == "completed" and r.get(key) is not None]
+        for r in pts:
+            ax.loglog(r["loop_s"], max(r[key], 1e-5), markers.get((r["precision"], r["tol"]), "o"),
+                      color=colours.get(r["l0"], "k"), ms=7)
+        if pts:
+            fr = pareto([r["loop_s"] for r in pts], [max(r[key], 1e-5) for r in pts])
+            ax.loglog([pts[i]["loop_s"] for i in fr], [max(pts[i][key], 1e-5) for i in fr], "k--", lw=1,
+                      label="Pareto front")
+        ax.set_xlabel("run time [s] (time stepping, 1 thread)")
+        ax.set_ylabel("relative error")
+        ax.set_title(title, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    from matplotlib.lines import Line2D
+    handles = [Line2D([], [], color=c, marker="o", ls="", label=f"l0 = {l0:g}") for l0, c in colours.items()]
+    handles += [Line2D([], [], color="k", marker=m, ls="", label=f"{p}, tol {t:g}") for (p, t), m in markers.items()]
+    handles.append(Line2D([], [], color="k", ls="--", label="Pareto front"))
+    fig.legend(handles=handles, loc="lower center", ncol=10, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.savefig(out / "accuracy.png", dpi=90)
+    plt.close(fig)
+
+    L = ["# Accuracy against run time", "",
+         "Made by `taichi-mps study accuracy --out renders/accuracy` (runs in `runs/accuracy`). Each configuration "
+         f"ran in its own process on 1 thread, {workers} at a time on this machine's cores. The dam break is "
+         "`cases/dam_break_2d.toml` with adaptive dt; the still tank is `cases/hydrostatic_2d.toml` run to "
+         f"{HYDRO_END:g} s, its floor pressure averaged over the last {NOISE_WINDOW:g} s. f32 runs only with "
+         f"CG tolerances >= {F32_MIN_TOL:g} (f32 cannot reach a smaller relative residual). Errors are relative; "
+         "the front errors are the mean (and largest) over the Martin & Moyce times with 1.2 <= Z <= 3.5.", "",
+         "![error against run time](accuracy.png)", "",
+         "Run time is the time stepping alone; the first step (set-up, compile or cache load) is in its own column.",
+         "",
+         "| scene | l0 | precision | CG tol | particles | run time [s] | first step [s] | front vs MM mean / max | "
+         "front vs MPS mean / max | height max | floor p error | p noise [Pa] | status |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    L += [_row_md(r) for r in rows]
+    db = [r for r in rows if r["scene"] == "dam_break"]
+    hy = [r for r in rows if r["scene"] == "hydrostatic"]
+    rec_db, rec_hy = recommend(db, "front_mps_mean"), recommend(hy, "floor_p_err")
+    L += ["", "## What a user gets in what time", "",
+          "Per resolution, the fastest precision and tolerance whose error stays within 10 % (relative) or "
+          "0.1 percentage point of the f64, tol 1e-8 run at the same l0:", ""]
+    for l0 in sorted(set(rec_db) | set(rec_hy), reverse=True):
+        parts = []
+        if l0 in rec_db:
+            r = rec_db[l0]
+            parts.append(f"dam break front {100 * r['front_mm_mean']:.1f} % from Martin & Moyce, "
+                         f"{100 * r['front_mps_mean']:.1f} % from the MPS curve in {r['loop_s']:.0f} s "
+                         f"({r['precision']}, tol {r['tol']:g})")
+        if l0 in rec_hy:
+            r = rec_hy[l0]
+            parts.append(f"still-tank floor pressure within {100 * r['floor_p_err']:.2f} % "
+                         f"(noise {r['p_noise']:.1f} Pa) in {r['loop_s']:.0f} s for {HYDRO_END:g} s "
+                         f"({r['precision']}, tol {r['tol']:g})")
+        L.append(f"- **l0 = {l0:g}**: " + "; ".join(parts) + ".")
+    atomic_write_text(out / "ACCURACY.md", "\n".join(L) + "\n")
+    return rows
+
+
+if __name__ == "__main__":        # one configuration: python -m taichi_mps.study SPEC_JSON RESULT_PATH
+    from .runner import atomic_write_text
+    res = run_config(json.loads(sys.argv[1]))
+    atomic_write_text(Path(sys.argv[2]), json.dumps(res, indent=2))

@@ -1,0 +1,92 @@
+"""The accuracy study's plan, Pareto front, recommendation and outputs; the benchmark suite's
+table, speed-ups and command-line refusals."""
+import json
+
+import numpy as np
+import pytest
+
+from helpers import CASES, case_file
+from taichi_mps import study
+from taichi_mps.bench import speedups, suite_table
+from taichi_mps.cli import main
+
+
+def test_accuracy_plan_covers_the_grid_but_not_f32_below_its_reach():
+    c = study.configurations()
+    assert ("dam_break", 0.001, "f64", 1e-8) in c and ("hydrostatic", 0.008, "f32", 1e-4) in c
+    assert not any(p == "f32" and t < 1e-6 for _, _, p, t in c)
+    # 2 scenes x 4 l0 x (3 f64 + 2 f32 tolerances)
+    assert len(c) == 2 * 4 * 5 and len(set(c)) == len(c)
+
+
+def test_pareto_front_keeps_only_undominated_points():
+    times = [1.0, 2.0, 3.0, 1.5, 4.0]
+    errs = [0.5, 0.2, 0.3, 0.6, 0.1]
+    assert study.pareto(times, errs) == [0, 1, 4]
+
+
+def _row(scene, l0, prec, tol, loop, **err):
+    r = dict(scene=scene, l0=l0, precision=prec, tol=tol, status="completed", message="", n_total=100,
+             steps=10, wall_s=loop + 1, first_step_s=1.0, loop_s=loop)
+    r.update(err)
+    return r
+
+
+def test_recommendation_is_the_fastest_run_as_accurate_as_the_reference():
+    rows = [_row("hydrostatic", 0.004, "f64", 1e-8, 10.0, floor_p_err=0.010),
+            _row("hydrostatic", 0.004, "f64", 1e-6, 7.0, floor_p_err=0.0105),
+            _row("hydrostatic", 0.004, "f32", 1e-4, 3.0, floor_p_err=0.030),   # too inaccurate
+            _row("hydrostatic", 0.004, "f32", 1e-6, 5.0, floor_p_err=0.0108)]
+    rec = study.recommend(rows, "floor_p_err")
+    assert rec[0.004]["precision"] == "f32" and rec[0.004]["tol"] == 1e-6
+
+
+def test_accuracy_outputs_from_synthetic_results(tmp_path):
+    rows = [_row("dam_break", 0.008, "f64", 1e-8, 4.0, front_mm_mean=0.12, front_mm_max=0.17, front_mps_mean=0.02,
+                 front_mps_max=0.038, height_max=0.034),
+            _row("hydrostatic", 0.008, "f64", 1e-8, 9.0, floor_p_err=0.0026, p_noise=0.04),
+            dict(scene="hydrostatic", l0=0.004, precision="f64", tol=1e-8, status="stopped",
+                 message="NaN or Inf at step 3", wall_s=1.0)]
+    study.write_accuracy(rows, tmp_path, workers=2)
+    csv = (tmp_path / "accuracy.csv").read_text().splitlines()
+    assert csv[0].startswith("scene,l0,precision,tol,status")
+    assert len(csv) == 4 and any("0.0026" in line for line in csv)
+    md = (tmp_path / "ACCURACY.md").read_text()
+    assert "12.0 % / 17.0 %" in md and "0.26 %" in md and "stopped: NaN or Inf at step 3" in md
+    assert "**l0 = 0.008**" in md and (tmp_path / "accuracy.png").stat().st_size > 10_000
+
+
+def test_still_tank_measure_reports_its_window_mean_against_rho_g_h():
+    """A short still-tank measure at a coarse l0: the run reaches its end and the floor pressure
+    it reports is the mean of the probe series over the window (at 0.03 s the column is still
+    settling, so only the bookkeeping is checked: reference rho g H = 1962 Pa, finite noise)."""
+    case = case_file("hydrostatic_2d", **{"domain.l0": 0.02, "time.end_time": 0.03})
+    r = study.measure_hydrostatic(case, 0.03)
+    assert r["t_end"] >= 0.03 - 1e-9 and r["steps"] == 300
+    assert r["floor_p_ref"] == pytest.approx(1000 * 9.81 * 0.2)
+    assert np.isfinite(r["floor_p_mean"]) and r["p_noise"] >= 0
+    assert r["floor_p_err"] == pytest.approx(abs(r["floor_p_mean"] - r["floor_p_ref"]) / r["floor_p_ref"])
+
+
+def test_suite_table_and_thread_speedup():
+    base = dict(n_total=7832, cg_tol=1e-8, cg_iters_per_step=42.0, us_per_particle_step=1.6,
+                stage_ms={"ppe_solve": 6.0}, peak_rss_mb=150.0, compile_s=2.0)
+    runs = [dict(base, name="gradual_2d_l0.002", precision="f64", threads=1, median_ms_per_step=14.0),
+            dict(base, name="gradual_2d_l0.002", precision="f64", threads=2, median_ms_per_step=10.0)]
+    sp = speedups(runs)
+    assert sp == {"gradual_2d_l0.002 f64": pytest.approx(1.4)}
+    t = suite_table(dict(runs=runs, startup={"warm": dict(startup_s=2.5, compile_s=0.1)},
+                         speedup_1_to_2_threads=sp))
+    assert "| gradual_2d_l0.002 | 7832 | f64 (tol 1e-08) | 2 | 10.00 |" in t
+    assert "warm compile cache: 2.50 s" in t and "1.40x" in t
+
+
+def test_bench_command_line_refusals(capsys):
+    assert main(["bench", "--suite", str(CASES / "hydrostatic_2d.toml")]) == 2
+    assert "takes no case file" in capsys.readouterr().err
+    assert main(["bench"]) == 2
+    assert "needs a case file" in capsys.readouterr().err
+    assert main(["bench", "--suite", "--only", "nosuch"]) == 2
+    assert "expected one of" in capsys.readouterr().err
+    assert main(["study", "accuracy", "--out", "x", "--cases", "/nonexistent"]) == 2
+    assert "no dam_break_2d.toml there" in capsys.readouterr().err
