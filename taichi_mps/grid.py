@@ -12,7 +12,9 @@ from .kinds import DUMMY
 class NeighbourGrid:
     """Bins active particles into cells of size >= cutoff and lists, for every active non-dummy
     particle, all active particles within ``cutoff`` (radius + skin), in cell order then index
-    order: the list is the same on every run and every thread count.
+    order: the list is the same on every run and every thread count. It keeps the positions it
+    was built at (``x_ref``) and the number of active particles then, so the caller can reuse
+    the list while no particle has moved more than half the skin (a Verlet list).
 
     Overflow of the per-particle capacity is counted in ``overflow`` and reported by the caller.
     """
@@ -35,6 +37,8 @@ class NeighbourGrid:
         self.sorted = ti.field(ti.i32, n_particles)
         self.nbr = ti.field(ti.i32, (n_particles, self.capacity))
         self.count = ti.field(ti.i32, n_particles)
+        self.x_ref = ti.Vector.field(dim, real, n_particles)     # positions the list was built at
+        self.n_active = ti.field(ti.i32, ())                      # active particles at the build
         self.overflow = ti.field(ti.i32, ())
         self.max_count = ti.field(ti.i32, ())
         self.lo_v = ti.Vector(list(self.lo), dt=real)
@@ -59,10 +63,13 @@ class NeighbourGrid:
             self.cell_fill[c] = 0
         self.overflow[None] = 0
         self.max_count[None] = 0
+        self.n_active[None] = 0
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             self.cell_of[i] = -1
+            self.x_ref[i] = x[i]
             if active[i]:
+                ti.atomic_add(self.n_active[None], 1)
                 c = self.cell_index(self.cell_coord(x[i]))
                 self.cell_of[i] = c
                 ti.atomic_add(self.cell_count[c], 1)

@@ -188,7 +188,7 @@ class Runner:
         n_pr = max(1, len(self.probes))
         atomic_savez(self.out / CHECKPOINT, meta=np.array(json.dumps(meta)),
                      x=s.x.to_numpy(), v=s.v.to_numpy(), p=s.p.to_numpy(), active=s.active.to_numpy(),
-                     stats=s.stats.to_numpy(), order=s.order.to_numpy(),
+                     stats=s.stats.to_numpy(), order=s.order.to_numpy(), **s.neighbour_state(),
                      rec_t=np.array(self.rec_t, float),
                      rec_pp=np.array(self.rec_pp, float).reshape(-1, n_pr)[:, :len(self.probes)],
                      rec_pd=np.array(self.rec_pd, float).reshape(-1, n_pr)[:, :len(self.probes)],
@@ -208,6 +208,8 @@ class Runner:
         s.stats.from_numpy(z["stats"])
         if "order" in z:
             s.order.from_numpy(z["order"])
+        if "x_ref" in z:
+            s.restore_neighbours(z["x_ref"], z["n_active_built"], z["list_valid"], z["stats"])
         s.t, s.dt, s.steps = float(meta["t"]), float(meta["dt"]), int(meta["steps"])
         self.frame, self.next_frame = int(meta["frame"]), float(meta["next_frame"])
         self.frame_times = [float(t) for t in meta["frame_times"]]

@@ -27,8 +27,8 @@ from .operators import gradient_constant, lambda0_lattice, max_lattice_neighbour
 from .pcg import PCG
 
 # layout of the per-step measures field
-S_UMAX, S_NSURF, S_NFLUID, S_ESCAPED, S_NAN_IDX, S_NAN_STAGE, S_NDOWN, S_FLUX, S_NROWS = range(9)
-N_STATS = 9
+S_UMAX, S_NSURF, S_NFLUID, S_ESCAPED, S_NAN_IDX, S_NAN_STAGE, S_NDOWN, S_FLUX, S_NROWS, S_DISP, S_NACTIVE = range(11)
+N_STATS = 11
 NAN_STAGES = {1: "predictor", 2: "pressure", 3: "corrector"}
 BIG = 2 ** 30
 SERIAL_LIMIT = 60000
@@ -126,6 +126,9 @@ class MPSSolver:
         self.box_hi = np.array(hi) + (d.escape_margin * d.l0 + nl * d.l0)
         self.box_hi[1] = d.ceiling * hi[1]        # open top: splashes above the walls fall back in
         cutoff_l0 = max(m.re_n, m.re_lap) + case.solver.skin
+        self.half_skin = 0.5 * case.solver.skin * d.l0
+        self.list_valid = False       # the neighbour list may be reused (see step)
+        self.rebuilds = 0
         cap = case.solver.max_neighbours or default_capacity(D, cutoff_l0)
         grid_hi = np.array(hi) + margin
         grid_hi[1] = self.box_hi[1] + margin
@@ -146,6 +149,7 @@ class MPSSolver:
         self.row_of = ti.field(ti.i32, N)
         self.part_of = ti.field(ti.i32, N)
         self.row_room = ti.field(ti.i32, N)          # non-dummy neighbours within re_lap: a row's entries
+        self.fluid_near = ti.field(ti.i32, N)        # fluid neighbours within re_lap
         self.re_pass = max(self.re_n, self.re_lap)
         # the order the PPE rows are numbered in: by height, then x (re-sorted every reorder_every steps)
         self.order = ti.field(ti.i32, N)
@@ -228,10 +232,6 @@ class MPSSolver:
         return (self.v[j] - self.v[i]) * w_ti(r, self.re_lap)
 
     @ti.func
-    def _pair_is_surface(self, i, j, rij, r):
-        return self.surf[j]
-
-    @ti.func
     def _pair_f(self, i, j, rij, r):
         """F vector, eq. (8): (r_i - r_j) W(r_ij) / r_ij (scaled by D/n0 outside)."""
         return -rij * w_ti(r, self.re_n) / r
@@ -239,9 +239,10 @@ class MPSSolver:
     @ti.func
     def _pair_dsurf(self, i, j, rij, r):
         """The number density, F (eq. 8), divergence and neighbour-count terms in one pass (within
-        re_n): (W, (r_i - r_j) W / r, (u*_j - u*_i).(r_j - r_i) W / r^2, 1), and the count of
-        non-dummy neighbours within re_lap (the room the particle's PPE row needs)."""
-        res = ti.Vector.zero(self.real, self.dim + 4)
+        re_n): (W, (r_i - r_j) W / r, (u*_j - u*_i).(r_j - r_i) W / r^2, 1), and the counts of
+        non-dummy neighbours within re_lap (the room the particle's PPE row needs) and of fluid
+        ones (a wall particle with fluid near is a pressure unknown)."""
+        res = ti.Vector.zero(self.real, self.dim + 5)
         if r < self.re_n:
             w = w_ti(r, self.re_n)
             res[0] = w
@@ -251,11 +252,9 @@ class MPSSolver:
             res[self.dim + 2] = 1.0
         if self.kind[j] != DUMMY:
             res[self.dim + 3] = 1.0
+        if self.kind[j] == FLUID:
+            res[self.dim + 4] = 1.0
         return res
-
-    @ti.func
-    def _pair_has_fluid(self, i, j, rij, r):
-        return ti.cast(self.kind[j] == FLUID, ti.i32)
 
     @ti.func
     def _pair_pmin(self, i, j, rij, r):
@@ -312,8 +311,9 @@ class MPSSolver:
         for i in range(self.n):
             self.surf[i] = 0
             if self.active[i] and self.kind[i] != DUMMY:
-                acc = self.nsum(i, self.re_pass, ti.Vector.zero(self.real, self.dim + 4), self._pair_dsurf)
+                acc = self.nsum(i, self.re_pass, ti.Vector.zero(self.real, self.dim + 5), self._pair_dsurf)
                 self.row_room[i] = ti.cast(acc[self.dim + 3], ti.i32)
+                self.fluid_near[i] = ti.cast(acc[self.dim + 4], ti.i32)
                 ni = acc[0]
                 f = ti.Vector.zero(self.real, self.dim)
                 for a in ti.static(range(self.dim)):
@@ -343,7 +343,7 @@ class MPSSolver:
                 if self.kind[i] == FLUID:
                     unk = 1
                 elif self.kind[i] == WALL:
-                    if self.nsum(i, self.re_lap, 0, self._pair_has_fluid) > 0:
+                    if self.fluid_near[i] > 0:
                         unk = 1
             self.row_of[i] = unk
         ti.loop_config(serialize=True)
@@ -372,10 +372,13 @@ class MPSSolver:
             diag = 0.0
             lo = self.pcg.beg[r]
             up = self.pcg.uend[r]
+            near_surface = 0
             for k in range(self.grid.count[i]):
                 j = self.grid.nbr[i, k]
                 if self.kind[j] != DUMMY and self.active[j]:
                     dist = (self.x[j] - xi).norm()
+                    if dist < self.re_n and self.surf[j] == 1:
+                        near_surface = 1
                     if dist < self.re_lap:
                         # a participating neighbour: an unknown, or Dirichlet (surface) at P = 0;
                         # walls that are neither (no fluid near) are left out like dummies
@@ -401,7 +404,7 @@ class MPSSolver:
             if ti.static(self.density_compression_only):
                 dn = ti.max(dn, 0.0)
             if ti.static(self.density_interior):
-                if self.nsum(i, self.re_n, 0, self._pair_is_surface) > 0:
+                if near_surface:
                     dn = ti.max(dn, 0.0)
             src = (1.0 - gi) * rho / dt * self.div[i] - gi * rho / (dt * dt) * dn / self.n0
             self.pcg.b[r] = -src
@@ -564,6 +567,14 @@ class MPSSolver:
                             self.stats[S_NDOWN] += 1.0
                         if ti.abs(xi[0] - x_face) < 0.5 * self.band:
                             self.stats[S_FLUX] += self.v[i][0]
+        # largest displacement since the neighbour list was built, and the active count
+        self.stats[S_DISP] = 0.0
+        self.stats[S_NACTIVE] = 0.0
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i]:
+                ti.atomic_max(self.stats[S_DISP], (self.x[i] - self.grid.x_ref[i]).norm())
+                self.stats[S_NACTIVE] += 1.0
 
     @ti.kernel
     def _probes(self):
@@ -609,7 +620,10 @@ class MPSSolver:
         clock = _Clock(profile, self.stage_times)
         if self.reorder_every and self.steps % self.reorder_every == 0:
             self.sort_rows()
-        self.grid.build(self.x, self.active, self.kind)
+        if not self._list_still_valid(dt):
+            self.grid.build(self.x, self.active, self.kind)
+            self.rebuilds += 1
+        self.list_valid = True
         clock.lap("neighbours")
         drop = speed = 0.0
         if self.has_dam:
@@ -629,6 +643,7 @@ class MPSSolver:
             self._probes()
             clock.lap("probes")
         s = self.stats.to_numpy()
+        self.last_stats = s
         self.t = t_new
         self.steps += 1
         out = dict(t=self.t, dt=dt, courant=float(s[S_UMAX]) * dt / self.l0, cg_iters=iters,
@@ -652,6 +667,33 @@ class MPSSolver:
                 f"raise solver.max_neighbours")
         self.last = out
         return out
+
+    def _list_still_valid(self, dt):
+        """The neighbour list holds every pair within re through this step if no particle has moved
+        half the skin since it was built, counting this step's motion (bounded by
+        1.5 dt (u_max + g dt), the dam's speed included), and no particle has left since."""
+        if not self.list_valid:
+            return False
+        s = self.last_stats
+        speed = s[S_UMAX] + self.gravity * dt
+        if self.has_dam:
+            speed = max(speed, self.dam.speed(self.t + dt), self.dam.speed(self.t))
+        move = 1.5 * dt * speed
+        return s[S_DISP] + move < self.half_skin and int(s[S_NACTIVE]) == self.grid.n_active[None]
+
+    def neighbour_state(self):
+        """What a checkpoint needs to rebuild the very list the run is using (see restore_neighbours)."""
+        return dict(x_ref=self.grid.x_ref.to_numpy(), n_active_built=np.array(self.grid.n_active[None]),
+                    list_valid=np.array(int(self.list_valid)))
+
+    def restore_neighbours(self, x_ref, n_active_built, list_valid, stats):
+        """Rebuild the list at the positions it was built at, so a resumed run reuses the same list
+        (and makes the same rebuild decisions) as the uninterrupted run."""
+        self.dv.from_numpy(np.asarray(x_ref))
+        self.grid.build(self.dv, self.active, self.kind)
+        self.grid.n_active[None] = int(n_active_built)
+        self.list_valid = bool(int(list_valid))
+        self.last_stats = np.asarray(stats)
 
     def adapt_dt(self, o):
         """After a step (its measures o): with time.adaptive, dt = min(time.dt, courant_target l0 / u_max),
