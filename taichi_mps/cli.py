@@ -73,10 +73,12 @@ def build_parser():
     w.add_argument("--checkpoint-every", type=_positive(float), default=None, metavar="S",
                    help="checkpoint each run every S simulated seconds; a rerun of the sweep resumes them")
 
-    st = sub.add_parser("study", help="studies: accuracy (error against run time)")
-    st.add_argument("which", choices=["accuracy"])
+    st = sub.add_parser("study", help="studies: accuracy (error against run time), equivalence (settings "
+                                      "against an f64, tol 1e-10 reference)")
+    st.add_argument("which", choices=["accuracy", "equivalence"])
     st.add_argument("--out", required=True, help="where the table, plot and notes go (e.g. renders/accuracy)")
-    st.add_argument("--runs", default="runs/accuracy", help="where each configuration's result goes (resumable)")
+    st.add_argument("--runs", default=None, help="where each configuration's result goes, resumable "
+                                                 "(default runs/accuracy or runs/equivalence)")
     st.add_argument("--workers", type=_positive(int), default=2, help="configurations at once (default 2)")
     st.add_argument("--cases", default="cases", help="directory of the case files (default cases)")
     st.add_argument("--data", default="../shared/data/validation",
@@ -130,6 +132,15 @@ def main(argv=None):
             init_taichi(args.arch, args.threads, case.solver.precision)
             from .runner import resume_run
             return _finish(resume_run(out, end_time=args.end_time, checkpoint_every=args.checkpoint_every))
+        if args.command == "study" and args.which == "equivalence":
+            from .study import run_equivalence
+            if not (Path(args.cases) / "gradual_dam_2d.toml").is_file():
+                print(f"error: --cases {args.cases}: no gradual_dam_2d.toml there", file=sys.stderr)
+                return 2
+            run_equivalence(args.cases, args.runs or "runs/equivalence", args.out, workers=args.workers,
+                            log=lambda m: print(m, file=sys.stderr, flush=True))
+            print(f"equivalence written to {args.out}")
+            return 0
         if args.command == "study":
             from .study import SCENES, run_accuracy
             for f in SCENES.values():
@@ -139,7 +150,7 @@ def main(argv=None):
             if not (Path(args.data) / "martin_moyce_1952_n2_2.csv").is_file():
                 print(f"error: --data {args.data}: no martin_moyce_1952_n2_2.csv there", file=sys.stderr)
                 return 2
-            run_accuracy(args.cases, args.data, args.runs, args.out, workers=args.workers,
+            run_accuracy(args.cases, args.data, args.runs or "runs/accuracy", args.out, workers=args.workers,
                          log=lambda m: print(m, file=sys.stderr, flush=True))
             print(f"accuracy study written to {args.out}")
             return 0

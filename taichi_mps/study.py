@@ -300,3 +300,87 @@ if __name__ == "__main__":        # one configuration: python -m taichi_mps.stud
     from .runner import atomic_write_text
     res = run_config(json.loads(sys.argv[1]))
     atomic_write_text(Path(sys.argv[2]), json.dumps(res, indent=2))
+
+
+# ---------------------------------------------------------------------------------- equivalence
+EQUIV_END = 0.6          # [s] the gradual dam break (T = 0.2 s) past its first P1 impact
+EQUIV_REFERENCE = ("f64", 1e-10)
+EQUIV_CANDIDATES = (("f64", 1e-8), ("f64", 1e-6), ("f32", 1e-6))
+
+
+def _equiv_name(prec, tol):
+    return f"{prec}_tol={tol:g}"
+
+
+def gradual_measures(run_dir):
+    """P1 arrival, the filtered P1 impact peak (as the report takes it) and the surge front on
+    the floor at every snapshot between the first floor contact and the arrival at P1."""
+    from .measures import surge_front
+    from .report import Run, run_measures
+    run = Run(Path(run_dir))
+    m = run_measures(run)
+    l0 = run.case.domain.l0
+    re_n = run.case.model.re_n * l0
+    fronts = {}
+    for f in sorted((Path(run_dir) / "snapshots").glob("*.npz")):
+        z = np.load(f)
+        t = float(z["t"])
+        if t > m["arrival_P1_s"]:
+            break
+        x = surge_front(dict(x=z["x"], kind=z["kind"], active=z["active"]), l0, re_n)
+        if math.isfinite(x) and x > run.case.dam.x + run.case.dam.thickness_layers * l0:
+            fronts[round(t, 6)] = x
+    return dict(arrival=m["arrival_P1_s"], impact=m["impact_P1_Pa"], impact_time=m["impact_P1_time_s"],
+                fronts=fronts)
+
+
+def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
+    """The gradual dam break (T = 0.2 s, l0 = 0.002) to EQUIV_END with the reference settings
+    (f64, CG tol 1e-10) and with each candidate; writes EQUIVALENCE.md and equivalence.csv."""
+    from .sweep import is_finished, run_one
+    runs_dir, out_dir = Path(runs_dir), Path(out_dir)
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    case = str((Path(cases_dir) / "gradual_dam_2d.toml").resolve())
+    specs = []
+    for prec, tol in (EQUIV_REFERENCE,) + EQUIV_CANDIDATES:
+        name = _equiv_name(prec, tol)
+        if not is_finished(runs_dir / name):
+            specs.append(dict(name=name, values={}, dir=str(runs_dir / name), case=case, threads=1, arch="cpu",
+                              end_time=EQUIV_END, no_frames=True,
+                              sets=[f"solver.precision={prec}", f"solver.cg_tol={tol:g}"]))
+    log(f"equivalence: {len(specs)} runs to do")
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
+        for r in ex.map(run_one, specs):
+            log(f"  {r['name']}: {r['status']}" + (f" ({r.get('error')})" if r["status"] != "completed" else ""))
+    ref = gradual_measures(runs_dir / _equiv_name(*EQUIV_REFERENCE))
+    rows = []
+    for prec, tol in EQUIV_CANDIDATES:
+        c = gradual_measures(runs_dir / _equiv_name(prec, tol))
+        common = sorted(set(ref["fronts"]) & set(c["fronts"]))
+        front = max(abs(c["fronts"][t] - ref["fronts"][t]) / ref["fronts"][t] for t in common) if common else math.nan
+        rows.append(dict(precision=prec, tol=tol, front_max_rel=front, n_fronts=len(common),
+                         arrival=c["arrival"], arrival_rel=abs(c["arrival"] - ref["arrival"]) / ref["arrival"],
+                         impact=c["impact"], impact_rel=abs(c["impact"] - ref["impact"]) / ref["impact"],
+                         ok=bool(front <= 0.01 and abs(c["arrival"] - ref["arrival"]) <= 0.01 * ref["arrival"]
+                                 and abs(c["impact"] - ref["impact"]) <= 0.05 * ref["impact"])))
+    from .runner import atomic_write_text
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cols = ["precision", "tol", "front_max_rel", "n_fronts", "arrival", "arrival_rel", "impact", "impact_rel", "ok"]
+    atomic_write_text(out_dir / "equivalence.csv",
+                      "\n".join([",".join(cols)] + [",".join(_fmt(r[k]) for k in cols) for r in rows]) + "\n")
+    L = ["# Settings against the f64, CG tol 1e-10 reference", "",
+         f"Made by `taichi-mps study equivalence --out {out_dir}`: `cases/gradual_dam_2d.toml` (T = 0.2 s, "
+         f"l0 = 0.002) to t = {EQUIV_END:g} s with each setting, 1 thread. Bars: surge front (largest relative "
+         "difference over the snapshots between the first floor contact and the arrival at P1) and P1 arrival "
+         "within 1 %, filtered P1 impact peak within 5 %.", "",
+         f"Reference: P1 arrival {ref['arrival']:.4f} s, impact peak {ref['impact']:.0f} Pa at "
+         f"{ref['impact_time']:.4f} s, {len(ref['fronts'])} front samples.", "",
+         "| precision | CG tol | surge front, largest difference | P1 arrival [s] | difference | "
+         "P1 impact peak [Pa] | difference | within the bars |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['precision']} | {r['tol']:g} | {100 * r['front_max_rel']:.2f} % ({r['n_fronts']} times) | "
+                 f"{r['arrival']:.4f} | {100 * r['arrival_rel']:.2f} % | {r['impact']:.0f} | "
+                 f"{100 * r['impact_rel']:.1f} % | {'yes' if r['ok'] else 'no'} |")
+    atomic_write_text(out_dir / "EQUIVALENCE.md", "\n".join(L) + "\n")
+    return ref, rows
