@@ -140,8 +140,19 @@ def run_suite(cases_dir, arch="cpu", out_json=None, only=None, log=print):
                     f"(compile {r['compile_s']:.2f} s)")
     results["speedup_1_to_2_threads"] = speedups(results["runs"])
     if out_json:
-        Path(out_json).write_text(json.dumps(results, indent=2))
+        from .runner import atomic_write_text
+        atomic_write_text(Path(out_json), json.dumps(results, indent=2))
+        write_suite_md(results, Path(out_json).with_suffix(".md"), Path(out_json))
     return results
+
+
+def write_suite_md(results, path, json_path):
+    """The suite's table as Markdown next to its JSON."""
+    from .runner import atomic_write_text
+    atomic_write_text(path, f"# Benchmark suite ({results['arch']})\n\nMade by `taichi-mps bench --suite --arch "
+                            f"{results['arch']} --json {json_path}` on {results['started']}, Python "
+                            f"{results['python']}. Stage times in ms per step; each configuration ran in its "
+                            f"own process after its warm-up.\n\n{suite_table(results)}\n")
 
 
 def speedups(runs):
@@ -159,15 +170,16 @@ def suite_table(results):
     stages = ["neighbours", "predictor", "density_surface", "ppe_assemble", "ppe_solve", "corrector"]
     head = ("| case | particles | precision | threads | ms/step | us/particle-step | CG it/step | "
             + " | ".join(stages) + " | peak MB | compile s |")
-    lines = [head, "|" + "---|" * (10 + len(stages))]
+    lines = [head, "|" + "---|" * (9 + len(stages))]
     for r in results["runs"]:
         st = " | ".join(f"{r['stage_ms'].get(k, 0.0):.2f}" for k in stages)
         lines.append(f"| {r['name']} | {r['n_total']} | {r['precision']} (tol {r['cg_tol']:g}) | "
                      f"{r['threads'] or '-'} | {r['median_ms_per_step']:.2f} | {r['us_per_particle_step']:.3f} | "
                      f"{r['cg_iters_per_step']:.1f} | {st} | {r['peak_rss_mb']:.0f} | {r['compile_s']:.1f} |")
+    lines.append("")
     for label, s in results.get("startup", {}).items():
-        lines.append(f"\nstart-up with a {label} compile cache: {s['startup_s']:.2f} s to the end of the first step "
+        lines.append(f"- start-up with a {label} compile cache: {s['startup_s']:.2f} s to the end of the first step "
                      f"(compile {s['compile_s']:.2f} s)")
     for k, v in results.get("speedup_1_to_2_threads", {}).items():
-        lines.append(f"\nspeed-up from 1 to 2 threads, {k}: {v:.2f}x")
+        lines.append(f"- speed-up from 1 to 2 threads, {k}: {v:.2f}x")
     return "\n".join(lines)

@@ -79,8 +79,9 @@ class Time:
     dt: float = _opt(1e-4, lo=0.0, lo_open=True, doc="time step [s]")
     end_time: float = _opt(1.0, lo=0.0, lo_open=True, doc="simulated time [s]")
     courant_max: float = _opt(0.2, lo=0.0, lo_open=True, hi=1.0, doc="largest Courant number u_max dt / l0")
-    adaptive: bool = _opt(False, doc="set dt each step to courant_target * l0 / u_max (at most time.dt, "
-                                     "at least dt_min) instead of stopping when courant_max is exceeded")
+    adaptive: bool = _opt(False, doc="set dt each step to the least of time.dt, courant_target * l0 / u_max, "
+                                     "0.5 l0^2 / (2 D nu) (viscosity) and 0.25 sqrt(l0 / g) (body force), "
+                                     "stopping below dt_min, instead of stopping when courant_max is exceeded")
     courant_target: float = _opt(0.1, lo=0.0, lo_open=True, hi=1.0,
                                  doc="Courant number the adaptive dt aims at")
     dt_min: float = _opt(1e-6, lo=0.0, lo_open=True, doc="smallest dt when adaptive; below it the run stops [s]")
@@ -363,8 +364,16 @@ def apply_override(data: dict, key: str, value: Any) -> None:
     if len(parts) == 1:
         data[key] = value
         return
+    if len(parts) == 3 and parts[0] in ARRAYS:          # water.0.max = [...]: an entry of an array table
+        items = data.get(parts[0], [])
+        if not parts[1].isdigit() or int(parts[1]) >= len(items):
+            raise CaseError(f"{key}: expected {parts[0]}.N.KEY with N < {len(items)} (the case has "
+                            f"{len(items)} [[{parts[0]}]] entries)")
+        items[int(parts[1])][parts[2]] = value
+        return
     if len(parts) != 2 or parts[0] not in TABLES:
-        raise CaseError(f"{key}: unknown key (expected TABLE.KEY with TABLE one of {', '.join(TABLES)})")
+        raise CaseError(f"{key}: unknown key (expected TABLE.KEY with TABLE one of {', '.join(TABLES)}, "
+                        f"or ARRAY.N.KEY with ARRAY one of {', '.join(ARRAYS)})")
     data.setdefault(parts[0], {})[parts[1]] = value
 
 

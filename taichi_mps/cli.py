@@ -75,7 +75,7 @@ def build_parser():
 
     st = sub.add_parser("study", help="studies: accuracy (error against run time), equivalence (settings "
                                       "against an f64, tol 1e-10 reference)")
-    st.add_argument("which", choices=["accuracy", "equivalence"])
+    st.add_argument("which", choices=["accuracy", "equivalence", "stability"])
     st.add_argument("--out", required=True, help="where the table, plot and notes go (e.g. renders/accuracy)")
     st.add_argument("--runs", default=None, help="where each configuration's result goes, resumable "
                                                  "(default runs/accuracy or runs/equivalence)")
@@ -132,6 +132,12 @@ def main(argv=None):
             init_taichi(args.arch, args.threads, case.solver.precision)
             from .runner import resume_run
             return _finish(resume_run(out, end_time=args.end_time, checkpoint_every=args.checkpoint_every))
+        if args.command == "study" and args.which == "stability":
+            from .study import run_stability
+            run_stability(args.cases, args.runs or "runs/stability", args.out, workers=args.workers,
+                          log=lambda m: print(m, file=sys.stderr, flush=True))
+            print(f"stability study written to {args.out}")
+            return 0
         if args.command == "study" and args.which == "equivalence":
             from .study import run_equivalence
             if not (Path(args.cases) / "gradual_dam_2d.toml").is_file():

@@ -16,7 +16,7 @@ import numpy as np
 from .case import Case, case_to_toml
 
 STATS_COLUMNS = ["t", "dt", "courant", "cg_iters", "cg_residual", "cg_converged", "n_surface",
-                 "n_fluid_active", "n_escaped"]
+                 "n_fluid_active", "n_escaped", "p_abs_max", "nd_mean"]
 
 
 class OutputExistsError(RuntimeError):
@@ -250,7 +250,7 @@ class Runner:
     def write_tables(self, final):
         case, l0, D = self.case, self.case.domain.l0, self.case.domain.dim
         rows = [[f"{r[0]:.7g}", f"{r[1]:.6g}", f"{r[2]:.6g}", int(r[3]), f"{r[4]:.4e}", int(r[5]), int(r[6]),
-                 int(r[7]), int(r[8])] for r in self.stats_rows]
+                 int(r[7]), int(r[8]), f"{r[9]:.6g}", f"{r[10]:.6g}"] for r in self.stats_rows]
         atomic_write_text(self.out / "stats.csv", _csv_text(STATS_COLUMNS, rows))
         t_arr = np.array(self.rec_t, float)
         summary = self.summary_dict(final)
@@ -318,7 +318,7 @@ class Runner:
                 o = solver.step()
                 self.stats_rows.append((o["t"], o["dt"], o["courant"], o["cg_iters"], o["cg_residual"],
                                         int(o["cg_converged"]), o["n_surface"], o["n_fluid_active"],
-                                        o["n_escaped"]))
+                                        o["n_escaped"], o["p_abs_max"], o["nd_mean"]))
                 self.cg_iters.append(o["cg_iters"])
                 self.not_converged += 0 if o["cg_converged"] else 1
                 self.rec_t.append(o["t"])

@@ -27,11 +27,14 @@ from .operators import gradient_constant, lambda0_lattice, max_lattice_neighbour
 from .pcg import PCG
 
 # layout of the per-step measures field
-S_UMAX, S_NSURF, S_NFLUID, S_ESCAPED, S_NAN_IDX, S_NAN_STAGE, S_NDOWN, S_FLUX, S_NROWS, S_DISP, S_NACTIVE = range(11)
-N_STATS = 11
+(S_UMAX, S_NSURF, S_NFLUID, S_ESCAPED, S_NAN_IDX, S_NAN_STAGE, S_NDOWN, S_FLUX, S_NROWS, S_DISP, S_NACTIVE,
+ S_PMAX, S_NDSUM) = range(13)
+N_STATS = 13
 NAN_STAGES = {1: "predictor", 2: "pressure", 3: "corrector"}
 BIG = 2 ** 30
 SERIAL_LIMIT = 60000
+VISCOUS_SAFETY = 0.5      # adaptive dt <= this x l0^2 / (2 D nu)
+BODY_FORCE_C = 0.25       # adaptive dt <= this x sqrt(l0 / g)
 
 
 class SimulationError(RuntimeError):
@@ -65,8 +68,19 @@ class MPSSolver:
                             f"expected >= 1e-6 (f32 cannot reach a smaller relative residual)")
         nu_tot = fl.nu + m.artificial_viscosity
         nu_limit = d.l0 ** 2 / (2 * D * nu_tot) if nu_tot > 0 else math.inf
-        if case.time.dt >= nu_limit:
-            raise CaseError(f"time.dt = {case.time.dt}: explicit viscosity needs dt < l0^2/(2 D nu) = {nu_limit:.3g}")
+        # the adaptive dt's other limits: explicit viscosity (half its stability limit) and body force
+        self.dt_viscous = VISCOUS_SAFETY * nu_limit
+        self.dt_body = BODY_FORCE_C * math.sqrt(d.l0 / fl.gravity) if fl.gravity > 0 else math.inf
+        if case.time.adaptive:
+            if min(self.dt_viscous, self.dt_body) < case.time.dt_min:
+                raise CaseError(
+                    f"fluid.nu = {fl.nu} (+ model.artificial_viscosity = {m.artificial_viscosity}): explicit viscosity "
+                    f"at l0 = {d.l0} needs dt <= {self.dt_viscous:.3g} s, below time.dt_min = {case.time.dt_min}; "
+                    f"lower the viscosity, raise domain.l0 or lower time.dt_min")
+        elif case.time.dt >= nu_limit:
+            raise CaseError(f"time.dt = {case.time.dt}: explicit viscosity needs dt < l0^2/(2 D nu) = {nu_limit:.3g} s "
+                            f"(fluid.nu = {fl.nu} at l0 = {d.l0}); lower time.dt below that or set "
+                            f"time.adaptive = true (dt then stays below {VISCOUS_SAFETY:g} x that limit)")
 
         # ---- constants (lattice sums, SPEC §2)
         self.re_n = m.re_n * d.l0
@@ -179,7 +193,7 @@ class MPSSolver:
         self.is_dam.from_numpy(self.parts.is_dam.astype(np.int32))
         self.active.from_numpy(act)
         self.t = 0.0
-        self.dt = case.time.dt
+        self.dt = min(case.time.dt, self.dt_viscous, self.dt_body) if case.time.adaptive else case.time.dt
         self.steps = 0
         self.stage_times = {k: 0.0 for k in self.stage_names}
         self.last = {}
@@ -505,7 +519,7 @@ class MPSSolver:
 
     @ti.kernel
     def _correct(self, dt: ti.f64, x_face: ti.f64):
-        for k in ti.static([S_UMAX, S_NSURF, S_NFLUID, S_NDOWN, S_FLUX]):
+        for k in ti.static([S_UMAX, S_NSURF, S_NFLUID, S_NDOWN, S_FLUX, S_PMAX, S_NDSUM]):
             self.stats[k] = 0.0
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
@@ -560,6 +574,8 @@ class MPSSolver:
                     self.stats[S_ESCAPED] += 1.0
                 else:
                     ti.atomic_max(self.stats[S_UMAX], self.v[i].norm())
+                    ti.atomic_max(self.stats[S_PMAX], ti.abs(self.p[i]))
+                    self.stats[S_NDSUM] += self.nd[i]
                     self.stats[S_NFLUID] += 1.0
                     self.stats[S_NSURF] += ti.cast(self.surf[i], self.real)
                     if ti.static(self.has_dam):
@@ -649,7 +665,8 @@ class MPSSolver:
         out = dict(t=self.t, dt=dt, courant=float(s[S_UMAX]) * dt / self.l0, cg_iters=iters,
                    cg_residual=res, cg_converged=conv, n_surface=int(s[S_NSURF]),
                    n_fluid_active=int(s[S_NFLUID]), n_escaped=int(s[S_ESCAPED]),
-                   umax=float(s[S_UMAX]), n_unknowns=int(s[S_NROWS]))
+                   umax=float(s[S_UMAX]), n_unknowns=int(s[S_NROWS]), p_abs_max=float(s[S_PMAX]),
+                   nd_mean=float(s[S_NDSUM]) / max(1.0, float(s[S_NFLUID])) / self.n0)
         if self.has_dam:
             out["n_down"] = int(s[S_NDOWN])
             out["flux"] = float(s[S_FLUX]) * self.l0 ** self.dim / self.band
@@ -696,11 +713,12 @@ class MPSSolver:
         self.last_stats = np.asarray(stats)
 
     def adapt_dt(self, o):
-        """After a step (its measures o): with time.adaptive, dt = min(time.dt, courant_target l0 / u_max),
-        stopping below dt_min; otherwise stop when the Courant number passes courant_max."""
+        """After a step (its measures o): with time.adaptive, dt = min(time.dt, courant_target l0 / u_max,
+        0.5 l0^2 / (2 D nu), 0.25 sqrt(l0 / g)), stopping below dt_min; otherwise stop when the
+        Courant number passes courant_max."""
         tm = self.case.time
         if tm.adaptive:
-            dt_new = min(tm.dt, tm.courant_target * self.l0 / max(o["umax"], 1e-30))
+            dt_new = min(tm.dt, tm.courant_target * self.l0 / max(o["umax"], 1e-30), self.dt_viscous, self.dt_body)
             if dt_new < tm.dt_min:
                 raise SimulationError(
                     f"adaptive dt would fall to {dt_new:.3g} s, below time.dt_min = {tm.dt_min} at "

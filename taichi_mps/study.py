@@ -384,3 +384,166 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
                  f"{100 * r['impact_rel']:.1f} % | {'yes' if r['ok'] else 'no'} |")
     atomic_write_text(out_dir / "EQUIVALENCE.md", "\n".join(L) + "\n")
     return ref, rows
+
+
+# ---------------------------------------------------------------------------------- stability
+# (name, case file, overrides, what it probes); every run is `taichi-mps run --no-frames`
+_G4 = ["domain.l0=0.004", "time.end_time=1.0"]
+_G2 = ["domain.l0=0.002", "time.end_time=0.5"]
+STABILITY_CASES = (
+    [(f"courant_{c:g}", "gradual_dam_2d.toml", _G4 + [f"time.courant_target={c:g}"],
+      f"adaptive dt at Courant {c:g}") for c in (0.05, 0.1, 0.2, 0.5, 1.0)]
+    + [("fixed_dt_courant_limit", "gradual_dam_2d.toml", _G4 + ["time.adaptive=false", "time.dt=2e-4"],
+        "fixed dt 2e-4 s, no adaptation: the Courant limit (0.2) must stop it")]
+    + [(f"T_{T:g}", "gradual_dam_2d.toml", _G4 + [f"dam.T={T:g}"], f"dam withdrawn over T = {T:g} s")
+       for T in (0.01, 5.0)]
+    + [(f"gamma_{g:g}", "gradual_dam_2d.toml", _G4 + [f"model.gamma={g:g}"], f"mixed-source gamma = {g:g}")
+       for g in (0.0, 0.01, 0.5, 1.0)]
+    + [(f"nu_{nu:g}", "gradual_dam_2d.toml", _G2 + [f"fluid.nu={nu:g}"],
+        f"viscosity {nu:g} m^2/s at l0 = 0.002 (adaptive dt keeps the viscous limit)") for nu in (0.0, 1e-6, 1e-3, 1e-2)]
+    + [("nu_0.01_fixed_dt", "gradual_dam_2d.toml", _G2 + ["fluid.nu=0.01", "time.adaptive=false"],
+        "viscosity 1e-2 m^2/s with a fixed dt of 1e-4 s above its limit: must stop before any work")]
+    + [("column_0.38", "gradual_dam_2d.toml", _G4 + ["dam.height=0.38", "dam.T=0.2", "water.0.max=[0.1, 0.38]"],
+        "a 0.38 m column in the 0.4 m tank")]
+    + [("layer_3_particles", "hydrostatic_2d.toml", ["domain.l0=0.004", "water.0.max=[0.4, 0.012]"],
+        "a layer three particles thick at rest")]
+    + [("splash_out_of_the_top", "gradual_dam_2d.toml", _G4 + ["dam.height=0.38", "dam.T=0", "water.0.max=[0.1, 0.38]",
+                                                            "domain.ceiling=1.0"],
+        "instantaneous break of the 0.38 m column with the box closed at the wall top: run-up leaves")]
+    + [("rest_10s", "hydrostatic_2d.toml", ["domain.l0=0.008", "time.end_time=10.0"],
+        "10 s of hydrostatic rest: pressure drift and noise")]
+    + [("precision_f32", "gradual_dam_2d.toml", _G4 + ["solver.precision=f32", "solver.cg_tol=1e-6"], "f32"),
+       ("precision_f64", "gradual_dam_2d.toml", _G4 + ["solver.precision=f64"], "f64")]
+)
+
+
+def stability_row(run_dir, name, what, result):
+    """One row of the stability table from a run directory and its run_one result."""
+    import csv
+    row = dict(case=name, what=what, outcome="", message="", courant_max=math.nan, p_abs_max=math.nan,
+               lost=math.nan, escaped=math.nan, volume_error=math.nan, wall_s=result.get("wall_time_s", math.nan),
+               t_end=math.nan, steps=math.nan)
+    summ = Path(run_dir) / "summary.json"
+    if not summ.is_file():
+        row["outcome"] = "stopped"
+        row["message"] = (result.get("error") or "").replace("error: ", "")
+        return row
+    s = json.loads(summ.read_text())
+    row.update(t_end=s["t_end"], steps=s["steps"], escaped=s["n_escaped"],
+               lost=s["n_fluid"] - s["n_fluid_active_end"] - s["n_escaped"])
+    with open(Path(run_dir) / "stats.csv") as f:
+        data = list(csv.DictReader(f))
+    if data:
+        row["courant_max"] = max(float(d["courant"]) for d in data)
+        row["p_abs_max"] = max(float(d["p_abs_max"]) for d in data)
+        nd0, nd1 = float(data[0]["nd_mean"]), float(data[-1]["nd_mean"])
+        row["volume_error"] = nd0 / nd1 - 1.0 if nd1 > 0 else math.nan
+    msg = s.get("message", "")
+    if s["status"] == "completed":
+        row["outcome"] = "stable"
+    elif "NaN" in msg or "Inf" in msg:
+        row["outcome"] = "diverged"
+    else:
+        row["outcome"] = "stopped"
+    row["message"] = msg
+    probes = Path(run_dir) / "probes.csv"
+    if name == "rest_10s" and probes.is_file():
+        with open(probes) as f:
+            pr = list(csv.DictReader(f))
+        t = np.array([float(d["t"]) for d in pr])
+        p = np.array([float(d["floor_centre_raw"]) for d in pr])
+        first, last = (t > 0.5) & (t <= 1.5), t > t[-1] - 1.0
+        row["drift_pa"] = float(p[last].mean() - p[first].mean())
+        row["noise_pa"] = float(p[last].std())
+        row["floor_p_err"] = float(abs(p[last].mean() - 1000 * 9.81 * 0.2) / (1000 * 9.81 * 0.2))
+        row["series"] = (t[::50].tolist(), p[::50].tolist())
+    return row
+
+
+def run_stability(cases_dir, runs_dir, out_dir, workers=2, only=None, log=print):
+    from .sweep import is_finished, run_one
+    runs_dir, out_dir = Path(runs_dir), Path(out_dir)
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    specs = []
+    for name, fname, sets, what in STABILITY_CASES:
+        if only and name not in only:
+            continue
+        specs.append(dict(name=name, values={}, dir=str(runs_dir / name), case=str((Path(cases_dir) / fname).resolve()),
+                          threads=1, arch="cpu", no_frames=True, sets=sets, what=what))
+    done = {}
+    todo = []
+    for sp in specs:
+        res_file = runs_dir / f"{sp['name']}.result.json"
+        if res_file.is_file():
+            done[sp["name"]] = json.loads(res_file.read_text())
+        else:
+            todo.append(sp)
+    log(f"stability study: {len(specs)} cases, {len(todo)} to run")
+    from .runner import atomic_write_text
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
+        futs = {ex.submit(run_one, sp): sp for sp in todo}
+        for f in as_completed(futs):
+            r = f.result()
+            atomic_write_text(runs_dir / f"{r['name']}.result.json", json.dumps(r, indent=2))
+            done[r["name"]] = r
+            log(f"  {r['name']}: {r['status']} in {r['wall_time_s']:.0f} s")
+    rows = [stability_row(runs_dir / sp["name"], sp["name"], sp["what"], done[sp["name"]]) for sp in specs]
+    write_stability(rows, out_dir)
+    return rows
+
+
+def write_stability(rows, out):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from .runner import atomic_write_text
+    out.mkdir(parents=True, exist_ok=True)
+    cols = ["case", "outcome", "t_end", "steps", "courant_max", "p_abs_max", "lost", "escaped", "volume_error",
+            "wall_s", "message"]
+    atomic_write_text(out / "stability.csv", "\n".join([",".join(cols)] + [
+        ",".join(_fmt(r.get(k)).replace(",", ";") for k in cols) for r in rows]) + "\n")
+    L = ["# Stability: stiff and extreme cases", "",
+         "Made by `taichi-mps study stability --out renders/stability` (runs in `runs/stability`), each case a "
+         "`taichi-mps run` on 1 thread. Outcome: *stable* (ran to its end), *stopped* (the run or the case check "
+         "stopped it with the message shown), *diverged* (NaN or Inf, stopped and named). Volume error: the "
+         "relative change of the fluid volume estimated from the mean number density of the fluid, "
+         "⟨n*⟩(first step) / ⟨n*⟩(last step) − 1. Lost: fluid particles gone without being counted as escaped.", "",
+         "| case | what | outcome | reached [s] | largest Courant | largest abs p [Pa] | lost | escaped | "
+         "volume error | wall [s] | message |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        f = lambda v, spec: (format(v, spec) if isinstance(v, (int, float)) and math.isfinite(v) else "–")  # noqa
+        L.append(f"| {r['case']} | {r['what']} | {r['outcome']} | {f(r['t_end'], '.3f')} | {f(r['courant_max'], '.3f')} | "
+                 f"{f(r['p_abs_max'], '.0f')} | {f(r['lost'], '.0f')} | {f(r['escaped'], '.0f')} | "
+                 f"{f(100 * r['volume_error'] if isinstance(r['volume_error'], float) else r['volume_error'], '.1f')} % | "
+                 f"{f(r['wall_s'], '.0f')} | {r['message'] or ''} |")
+    rest = [r for r in rows if "series" in r]
+    if rest:
+        r = rest[0]
+        L += ["", f"**10 s at rest** (l0 = 0.008): floor pressure drift {r['drift_pa']:+.2f} Pa between "
+                  f"t = 0.5–1.5 s and the last second, noise (std, last second) {r['noise_pa']:.2f} Pa, "
+                  f"mean {100 * r['floor_p_err']:.2f} % from ρgH (`rest_10s.png`)."]
+        fig, ax = plt.subplots(figsize=(7, 3))
+        ax.plot(*r["series"], lw=0.8)
+        ax.axhline(1000 * 9.81 * 0.2, color="k", ls="--", lw=0.8, label="ρgH")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("floor pressure [Pa]")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "rest_10s.png", dpi=90)
+        plt.close(fig)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    names = [r["case"] for r in rows]
+    colours = ["tab:green" if r["outcome"] == "stable" else ("tab:orange" if r["outcome"] == "stopped" else "tab:red")
+               for r in rows]
+    axes[0].barh(names, [r["p_abs_max"] if math.isfinite(r["p_abs_max"]) else 0 for r in rows], color=colours)
+    axes[0].set_xscale("log")
+    axes[0].set_xlabel("largest |p| [Pa] (green stable, orange stopped, red diverged)")
+    axes[1].barh(names, [abs(100 * r["volume_error"]) if math.isfinite(r["volume_error"]) else 0 for r in rows],
+                 color=colours)
+    axes[1].set_xlabel("|volume error| [%]")
+    axes[1].set_yticklabels([])
+    fig.tight_layout()
+    fig.savefig(out / "stability.png", dpi=90)
+    plt.close(fig)
+    L += ["", "![largest pressure and volume error per case](stability.png)"]
+    atomic_write_text(out / "STABILITY.md", "\n".join(L) + "\n")

@@ -90,3 +90,37 @@ def test_bench_command_line_refusals(capsys):
     assert "expected one of" in capsys.readouterr().err
     assert main(["study", "accuracy", "--out", "x", "--cases", "/nonexistent"]) == 2
     assert "no dam_break_2d.toml there" in capsys.readouterr().err
+
+
+def test_stability_study_classifies_outcomes(tmp_path, monkeypatch):
+    """Two tiny cases through the real runner: a short still tank ends 'stable'; a viscosity above
+    the explicit limit with a fixed dt is refused before any work and ends 'stopped' with the
+    message saying what to change. The table and plots are written."""
+    monkeypatch.setattr(study, "STABILITY_CASES", [
+        ("rest_short", "hydrostatic_2d.toml", ["domain.l0=0.02", "time.end_time=0.02"], "still tank"),
+        ("nu_stiff", "hydrostatic_2d.toml", ["domain.l0=0.02", "time.end_time=0.02", "fluid.nu=1.0"], "stiff nu"),
+        ("nu_stiff_adaptive", "hydrostatic_2d.toml", ["domain.l0=0.02", "time.end_time=0.02", "fluid.nu=0.5",
+                                                      "time.adaptive=true", "time.dt_min=1e-9"], "adaptive nu")])
+    rows = study.run_stability(CASES, tmp_path / "runs", tmp_path / "out", workers=2)
+    by = {r["case"]: r for r in rows}
+    assert by["rest_short"]["outcome"] == "stable" and by["rest_short"]["lost"] == 0
+    assert by["rest_short"]["p_abs_max"] > 0 and abs(by["rest_short"]["volume_error"]) < 0.05
+    assert by["nu_stiff"]["outcome"] == "stopped"
+    assert "explicit viscosity needs dt <" in by["nu_stiff"]["message"] and "time.adaptive" in by["nu_stiff"]["message"]
+    # adaptive: dt follows 0.5 l0^2 / (2 D nu) = 5e-5 s and the run ends
+    assert by["nu_stiff_adaptive"]["outcome"] == "stable"
+    assert by["nu_stiff_adaptive"]["steps"] == pytest.approx(0.02 / (0.5 * 0.02 ** 2 / (4 * 0.5)), abs=2)
+    md = (tmp_path / "out" / "STABILITY.md").read_text()
+    assert "| nu_stiff | stiff nu | stopped |" in md and (tmp_path / "out" / "stability.png").is_file()
+    # a rerun reuses the finished cases
+    again = study.run_stability(CASES, tmp_path / "runs", tmp_path / "out", workers=1,
+                                log=lambda m: None)
+    assert [r["outcome"] for r in again] == [r["outcome"] for r in rows]
+
+
+def test_array_override_sets_an_entry_and_names_a_bad_index():
+    from taichi_mps.case import CaseError, load_case
+    c = load_case(CASES / "gradual_dam_2d.toml", {"water.0.max": [0.1, 0.3], "dam.height": 0.3})
+    assert c.water[0].max == [0.1, 0.3]
+    with pytest.raises(CaseError, match=r"water.2.max: expected water.N.KEY with N < 1"):
+        load_case(CASES / "gradual_dam_2d.toml", {"water.2.max": [0.1, 0.3]})
