@@ -304,12 +304,16 @@ if __name__ == "__main__":        # one configuration: python -m taichi_mps.stud
 
 # ---------------------------------------------------------------------------------- equivalence
 EQUIV_END = 0.6          # [s] the gradual dam break (T = 0.2 s) past its first P1 impact
-EQUIV_REFERENCE = ("f64", 1e-10)
-EQUIV_CANDIDATES = (("f64", 1e-8), ("f64", 1e-6), ("f32", 1e-6))
+EQUIV_REFERENCE = ("f64", 1e-10, ())
+# the settings to compare, and one with the reference's settings whose rows are re-sorted every
+# 11 steps instead of 10: only the round-off differs, so it shows how far round-off alone moves
+# each measure of this flow
+EQUIV_CANDIDATES = (("f64", 1e-8, ()), ("f64", 1e-6, ()), ("f32", 1e-6, ()),
+                    ("f64", 1e-10, ("solver.reorder_every=11",)))
 
 
-def _equiv_name(prec, tol):
-    return f"{prec}_tol={tol:g}"
+def _equiv_name(prec, tol, extra=()):
+    return f"{prec}_tol={tol:g}" + "".join(f",{e}" for e in extra)
 
 
 def gradual_measures(run_dir):
@@ -320,6 +324,10 @@ def gradual_measures(run_dir):
     run = Run(Path(run_dir))
     m = run_measures(run)
     l0 = run.case.domain.l0
+    # a second arrival, of the bulk: the filtered P1 first at the head of two particle layers
+    t, p = run.probe("P1")
+    wet = np.nonzero(p >= run.case.fluid.rho * run.case.fluid.gravity * 2 * l0)[0]
+    wetted = float(t[wet[0]]) if len(wet) else math.nan
     re_n = run.case.model.re_n * l0
     fronts = {}
     for f in sorted((Path(run_dir) / "snapshots").glob("*.npz")):
@@ -330,7 +338,7 @@ def gradual_measures(run_dir):
         x = surge_front(dict(x=z["x"], kind=z["kind"], active=z["active"]), l0, re_n)
         if math.isfinite(x) and x > run.case.dam.x + run.case.dam.thickness_layers * l0:
             fronts[round(t, 6)] = x
-    return dict(arrival=m["arrival_P1_s"], impact=m["impact_P1_Pa"], impact_time=m["impact_P1_time_s"],
+    return dict(arrival=m["arrival_P1_s"], wetted=wetted, impact=m["impact_P1_Pa"], impact_time=m["impact_P1_time_s"],
                 fronts=fronts)
 
 
@@ -342,30 +350,43 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
     runs_dir.mkdir(parents=True, exist_ok=True)
     case = str((Path(cases_dir) / "gradual_dam_2d.toml").resolve())
     specs = []
-    for prec, tol in (EQUIV_REFERENCE,) + EQUIV_CANDIDATES:
-        name = _equiv_name(prec, tol)
+    for prec, tol, extra in (EQUIV_REFERENCE,) + EQUIV_CANDIDATES:
+        name = _equiv_name(prec, tol, extra)
         if not is_finished(runs_dir / name):
             specs.append(dict(name=name, values={}, dir=str(runs_dir / name), case=case, threads=1, arch="cpu",
                               end_time=EQUIV_END, no_frames=True,
-                              sets=[f"solver.precision={prec}", f"solver.cg_tol={tol:g}"]))
+                              sets=[f"solver.precision={prec}", f"solver.cg_tol={tol:g}"] + list(extra)))
     log(f"equivalence: {len(specs)} runs to do")
     with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
         for r in ex.map(run_one, specs):
             log(f"  {r['name']}: {r['status']}" + (f" ({r.get('error')})" if r["status"] != "completed" else ""))
     ref = gradual_measures(runs_dir / _equiv_name(*EQUIV_REFERENCE))
     rows = []
-    for prec, tol in EQUIV_CANDIDATES:
-        c = gradual_measures(runs_dir / _equiv_name(prec, tol))
-        common = sorted(set(ref["fronts"]) & set(c["fronts"]))
-        front = max(abs(c["fronts"][t] - ref["fronts"][t]) / ref["fronts"][t] for t in common) if common else math.nan
-        rows.append(dict(precision=prec, tol=tol, front_max_rel=front, n_fronts=len(common),
+    for prec, tol, extra in EQUIV_CANDIDATES:
+        c = gradual_measures(runs_dir / _equiv_name(prec, tol, extra))
+        # snapshot times differ between runs (adaptive dt): the candidate's front, interpolated to
+        # the reference's snapshot times inside the candidate's own span
+        tc = np.array(sorted(c["fronts"]))
+        xc = np.array([c["fronts"][t] for t in tc])
+        common = [t for t in sorted(ref["fronts"]) if len(tc) > 1 and tc[0] <= t <= tc[-1]]
+        diffs = [abs(np.interp(t, tc, xc) - ref["fronts"][t]) / ref["fronts"][t] for t in common]
+        front = max(diffs) if diffs else math.nan
+        until = math.nan           # the front stays within 1 % of the reference's up to this time
+        for t, dfr in zip(common, diffs):
+            if dfr > 0.01:
+                break
+            until = t
+        rows.append(dict(precision=prec, tol=tol, extra=" ".join(extra), front_max_rel=front, n_fronts=len(common),
+                         front_1pct_until=until,
+                         wetted=c["wetted"], wetted_rel=abs(c["wetted"] - ref["wetted"]) / ref["wetted"],
                          arrival=c["arrival"], arrival_rel=abs(c["arrival"] - ref["arrival"]) / ref["arrival"],
                          impact=c["impact"], impact_rel=abs(c["impact"] - ref["impact"]) / ref["impact"],
                          ok=bool(front <= 0.01 and abs(c["arrival"] - ref["arrival"]) <= 0.01 * ref["arrival"]
                                  and abs(c["impact"] - ref["impact"]) <= 0.05 * ref["impact"])))
     from .runner import atomic_write_text
     out_dir.mkdir(parents=True, exist_ok=True)
-    cols = ["precision", "tol", "front_max_rel", "n_fronts", "arrival", "arrival_rel", "impact", "impact_rel", "ok"]
+    cols = ["precision", "tol", "extra", "front_max_rel", "n_fronts", "front_1pct_until", "arrival", "arrival_rel", "wetted", "wetted_rel", "impact",
+            "impact_rel", "ok"]
     atomic_write_text(out_dir / "equivalence.csv",
                       "\n".join([",".join(cols)] + [",".join(_fmt(r[k]) for k in cols) for r in rows]) + "\n")
     L = ["# Settings against the f64, CG tol 1e-10 reference", "",
@@ -373,14 +394,18 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
          f"l0 = 0.002) to t = {EQUIV_END:g} s with each setting, 1 thread. Bars: surge front (largest relative "
          "difference over the snapshots between the first floor contact and the arrival at P1) and P1 arrival "
          "within 1 %, filtered P1 impact peak within 5 %.", "",
-         f"Reference: P1 arrival {ref['arrival']:.4f} s, impact peak {ref['impact']:.0f} Pa at "
-         f"{ref['impact_time']:.4f} s, {len(ref['fronts'])} front samples.", "",
-         "| precision | CG tol | surge front, largest difference | P1 arrival [s] | difference | "
-         "P1 impact peak [Pa] | difference | within the bars |",
-         "|---|---|---|---|---|---|---|---|"]
+         "P1 arrival is the report's: the first fluid particle within 2 l0 of P1. P1 wetted is a second, bulk "
+         "measure: the first time the filtered P1 reaches the head of two particle layers, rho g 2 l0 (39 Pa).", "",
+         f"Reference: P1 arrival {ref['arrival']:.4f} s, wetted {ref['wetted']:.4f} s, impact peak "
+         f"{ref['impact']:.0f} Pa at {ref['impact_time']:.4f} s, {len(ref['fronts'])} front samples.", "",
+         "| precision | CG tol | surge front, largest difference | front within 1 % up to [s] | P1 arrival [s] | "
+         "difference | P1 wetted [s] | difference | P1 impact peak [Pa] | difference | within the bars |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        L.append(f"| {r['precision']} | {r['tol']:g} | {100 * r['front_max_rel']:.2f} % ({r['n_fronts']} times) | "
-                 f"{r['arrival']:.4f} | {100 * r['arrival_rel']:.2f} % | {r['impact']:.0f} | "
+        L.append(f"| {r['precision']} | {r['tol']:g}{' (' + r['extra'] + ')' if r['extra'] else ''} | "
+                 f"{100 * r['front_max_rel']:.2f} % ({r['n_fronts']} times) | {r['front_1pct_until']:.3f} | "
+                 f"{r['arrival']:.4f} | {100 * r['arrival_rel']:.2f} % | {r['wetted']:.4f} | "
+                 f"{100 * r['wetted_rel']:.2f} % | {r['impact']:.0f} | "
                  f"{100 * r['impact_rel']:.1f} % | {'yes' if r['ok'] else 'no'} |")
     atomic_write_text(out_dir / "EQUIVALENCE.md", "\n".join(L) + "\n")
     return ref, rows
