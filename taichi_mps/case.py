@@ -50,6 +50,9 @@ class Domain:
                                                     "(a guard against a mistyped l0)")
     ceiling: float = _opt(3.0, lo=1.0, doc="the open top: particles above ceiling * tank_height are deactivated "
                                             "(below it, splashes above the walls fall back in)")
+    max_escaped_fraction: float = _opt(0.25, lo=0.0, hi=1.0, lo_open=True,
+                                       doc="stop the run once more than this fraction of the fluid particles "
+                                           "has left the domain (a flow blown apart is not a result)")
 
 
 @dataclass(frozen=True)

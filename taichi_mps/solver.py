@@ -717,6 +717,13 @@ class MPSSolver:
         0.5 l0^2 / (2 D nu), 0.25 sqrt(l0 / g)), stopping below dt_min; otherwise stop when the
         Courant number passes courant_max."""
         tm = self.case.time
+        n_fl = self.parts.count(FLUID)
+        if o["n_escaped"] > self.case.domain.max_escaped_fraction * n_fl:
+            raise SimulationError(
+                f"{o['n_escaped']} of {n_fl} fluid particles ({100 * o['n_escaped'] / n_fl:.0f} %) have left the "
+                f"domain by t = {o['t']:.5f} s (step {self.steps}), more than domain.max_escaped_fraction = "
+                f"{self.case.domain.max_escaped_fraction}: the flow is blown apart (largest |p| "
+                f"{o['p_abs_max']:.3g} Pa); lower time.dt / time.courant_target or model.gamma")
         if tm.adaptive:
             dt_new = min(tm.dt, tm.courant_target * self.l0 / max(o["umax"], 1e-30), self.dt_viscous, self.dt_body)
             if dt_new < tm.dt_min:

@@ -416,8 +416,8 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
 _G4 = ["domain.l0=0.004", "time.end_time=1.0"]
 _G2 = ["domain.l0=0.002", "time.end_time=0.5"]
 STABILITY_CASES = (
-    [(f"courant_{c:g}", "gradual_dam_2d.toml", _G4 + [f"time.courant_target={c:g}"],
-      f"adaptive dt at Courant {c:g}") for c in (0.05, 0.1, 0.2, 0.5, 1.0)]
+    [(f"courant_{c:g}", "gradual_dam_2d.toml", _G4 + [f"time.courant_target={c:g}", "time.dt=0.002"],
+      f"adaptive dt at Courant {c:g} (dt capped at 2e-3 s only)") for c in (0.05, 0.1, 0.2, 0.5, 1.0)]
     + [("fixed_dt_courant_limit", "gradual_dam_2d.toml", _G4 + ["time.adaptive=false", "time.dt=2e-4"],
         "fixed dt 2e-4 s, no adaptation: the Courant limit (0.2) must stop it")]
     + [(f"T_{T:g}", "gradual_dam_2d.toml", _G4 + [f"dam.T={T:g}"], f"dam withdrawn over T = {T:g} s")
@@ -442,10 +442,14 @@ STABILITY_CASES = (
 )
 
 
+REST_CASES = {"rest_10s", "layer_3_particles"}     # water at rest: stable means still at rest at the end
+REST_SPEED = 0.05                                   # [m/s] the still-tank bar (README)
+
+
 def stability_row(run_dir, name, what, result):
     """One row of the stability table from a run directory and its run_one result."""
     import csv
-    row = dict(case=name, what=what, outcome="", message="", courant_max=math.nan, p_abs_max=math.nan,
+    row = dict(case=name, what=what, outcome="", message="", courant_max=math.nan, p_abs_max=math.nan, u_end=math.nan,
                lost=math.nan, escaped=math.nan, volume_error=math.nan, wall_s=result.get("wall_time_s", math.nan),
                t_end=math.nan, steps=math.nan)
     summ = Path(run_dir) / "summary.json"
@@ -459,12 +463,17 @@ def stability_row(run_dir, name, what, result):
     with open(Path(run_dir) / "stats.csv") as f:
         data = list(csv.DictReader(f))
     if data:
+        row["u_end"] = float(data[-1]["courant"]) * _l0_of(run_dir) / float(data[-1]["dt"])
         row["courant_max"] = max(float(d["courant"]) for d in data)
         row["p_abs_max"] = max(float(d["p_abs_max"]) for d in data)
         nd0, nd1 = float(data[0]["nd_mean"]), float(data[-1]["nd_mean"])
         row["volume_error"] = nd0 / nd1 - 1.0 if nd1 > 0 else math.nan
     msg = s.get("message", "")
-    if s["status"] == "completed":
+    if s["status"] == "completed" and name in REST_CASES and row.get("u_end", 0.0) > REST_SPEED:
+        row["outcome"] = "unstable"
+        msg = (f"ran to its end, but the water at rest moves at {row['u_end']:.3f} m/s at the end "
+               f"(bar {REST_SPEED} m/s)")
+    elif s["status"] == "completed":
         row["outcome"] = "stable"
     elif "NaN" in msg or "Inf" in msg:
         row["outcome"] = "diverged"
@@ -483,6 +492,11 @@ def stability_row(run_dir, name, what, result):
         row["floor_p_err"] = float(abs(p[last].mean() - 1000 * 9.81 * 0.2) / (1000 * 9.81 * 0.2))
         row["series"] = (t[::50].tolist(), p[::50].tolist())
     return row
+
+
+def _l0_of(run_dir):
+    from .case import load_case
+    return load_case(Path(run_dir) / "case.toml").domain.l0
 
 
 def run_stability(cases_dir, runs_dir, out_dir, workers=2, only=None, log=print):
@@ -523,21 +537,23 @@ def write_stability(rows, out):
     import matplotlib.pyplot as plt
     from .runner import atomic_write_text
     out.mkdir(parents=True, exist_ok=True)
-    cols = ["case", "outcome", "t_end", "steps", "courant_max", "p_abs_max", "lost", "escaped", "volume_error",
+    cols = ["case", "outcome", "t_end", "steps", "courant_max", "u_end", "p_abs_max", "lost", "escaped", "volume_error",
             "wall_s", "message"]
     atomic_write_text(out / "stability.csv", "\n".join([",".join(cols)] + [
         ",".join(_fmt(r.get(k)).replace(",", ";") for k in cols) for r in rows]) + "\n")
     L = ["# Stability: stiff and extreme cases", "",
          "Made by `taichi-mps study stability --out renders/stability` (runs in `runs/stability`), each case a "
          "`taichi-mps run` on 1 thread. Outcome: *stable* (ran to its end), *stopped* (the run or the case check "
-         "stopped it with the message shown), *diverged* (NaN or Inf, stopped and named). Volume error: the "
+         "stopped it with the message shown), *diverged* (NaN or Inf, stopped and named), *unstable* (water at "
+         f"rest that ran to its end moving faster than {REST_SPEED} m/s). Volume error: the "
          "relative change of the fluid volume estimated from the mean number density of the fluid, "
          "⟨n*⟩(first step) / ⟨n*⟩(last step) − 1. Lost: fluid particles gone without being counted as escaped.", "",
-         "| case | what | outcome | reached [s] | largest Courant | largest abs p [Pa] | lost | escaped | "
-         "volume error | wall [s] | message |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+         "| case | what | outcome | reached [s] | largest Courant | speed at the end [m/s] | largest abs p [Pa] | "
+         "lost | escaped | volume error | wall [s] | message |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         f = lambda v, spec: (format(v, spec) if isinstance(v, (int, float)) and math.isfinite(v) else "–")  # noqa
         L.append(f"| {r['case']} | {r['what']} | {r['outcome']} | {f(r['t_end'], '.3f')} | {f(r['courant_max'], '.3f')} | "
+                 f"{f(r['u_end'], '.3f')} | "
                  f"{f(r['p_abs_max'], '.0f')} | {f(r['lost'], '.0f')} | {f(r['escaped'], '.0f')} | "
                  f"{f(100 * r['volume_error'] if isinstance(r['volume_error'], float) else r['volume_error'], '.1f')} % | "
                  f"{f(r['wall_s'], '.0f')} | {r['message'] or ''} |")
@@ -562,7 +578,7 @@ def write_stability(rows, out):
                for r in rows]
     axes[0].barh(names, [r["p_abs_max"] if math.isfinite(r["p_abs_max"]) else 0 for r in rows], color=colours)
     axes[0].set_xscale("log")
-    axes[0].set_xlabel("largest |p| [Pa] (green stable, orange stopped, red diverged)")
+    axes[0].set_xlabel("largest |p| [Pa] (green stable, orange stopped, red diverged or unstable)")
     axes[1].barh(names, [abs(100 * r["volume_error"]) if math.isfinite(r["volume_error"]) else 0 for r in rows],
                  color=colours)
     axes[1].set_xlabel("|volume error| [%]")
