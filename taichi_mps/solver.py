@@ -729,7 +729,8 @@ class MPSSolver:
             if dt_new < tm.dt_min:
                 raise SimulationError(
                     f"adaptive dt would fall to {dt_new:.3g} s, below time.dt_min = {tm.dt_min} at "
-                    f"t = {o['t']:.5f} s (step {self.steps}, u_max = {o['umax']:.3g} m/s)")
+                    f"t = {o['t']:.5f} s (step {self.steps}, u_max = {o['umax']:.3g} m/s): the flow is blowing up; "
+                    f"lower time.dt (the cap of the adaptive dt) or time.courant_target")
             self.dt = dt_new
         elif o["courant"] > tm.courant_max:
             raise SimulationError(
