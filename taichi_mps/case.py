@@ -53,6 +53,9 @@ class Domain:
     max_escaped_fraction: float = _opt(0.25, lo=0.0, hi=1.0, lo_open=True,
                                        doc="stop the run once more than this fraction of the fluid particles "
                                            "has left the domain (a flow blown apart is not a result)")
+    max_volume_change: float = _opt(0.5, lo=0.0, lo_open=True,
+                                    doc="stop the run once the fluid's volume, estimated from its mean number "
+                                        "density, has changed by more than this fraction since the first step")
 
 
 @dataclass(frozen=True)

@@ -221,6 +221,8 @@ class Runner:
         self.rec_pd = [row for row in z["rec_pd"]] if len(self.probes) else []
         self.rec_nd, self.rec_fx = list(z["rec_nd"]), list(z["rec_fx"])
         self.stats_rows = [tuple(r) for r in z["stats_rows"]]
+        if self.stats_rows:
+            s.nd_mean0 = float(self.stats_rows[0][STATS_COLUMNS.index("nd_mean")])
         self.cg_iters = [int(c) for c in z["cg_iters"]]
         if self.checkpoint_every:
             self.next_checkpoint = s.t + self.checkpoint_every

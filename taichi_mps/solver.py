@@ -142,6 +142,7 @@ class MPSSolver:
         cutoff_l0 = max(m.re_n, m.re_lap) + case.solver.skin
         self.half_skin = 0.5 * case.solver.skin * d.l0
         self.list_valid = False       # the neighbour list may be reused (see step)
+        self.nd_mean0 = None          # mean n*/n0 of the fluid at the first step (volume check)
         self.rebuilds = 0
         cap = case.solver.max_neighbours or default_capacity(D, cutoff_l0)
         grid_hi = np.array(hi) + margin
@@ -718,6 +719,15 @@ class MPSSolver:
         Courant number passes courant_max."""
         tm = self.case.time
         n_fl = self.parts.count(FLUID)
+        if self.nd_mean0 is None:
+            self.nd_mean0 = o["nd_mean"]
+        change = self.nd_mean0 / o["nd_mean"] - 1.0 if o["nd_mean"] > 0 else math.inf
+        if abs(change) > self.case.domain.max_volume_change:
+            raise SimulationError(
+                f"the fluid's volume (from its mean number density) has changed by {100 * change:+.0f} % since the "
+                f"first step, at t = {o['t']:.5f} s (step {self.steps}), more than domain.max_volume_change = "
+                f"{self.case.domain.max_volume_change}: the flow is not resolved; lower time.dt / "
+                f"time.courant_target or model.gamma")
         if o["n_escaped"] > self.case.domain.max_escaped_fraction * n_fl:
             raise SimulationError(
                 f"{o['n_escaped']} of {n_fl} fluid particles ({100 * o['n_escaped'] / n_fl:.0f} %) have left the "
