@@ -151,8 +151,9 @@ def run_accuracy(cases_dir, data_dir, runs_dir, out_dir, workers=1, configs=None
             todo.append(dict(scene=scene, l0=l0, precision=prec, tol=tol, threads=1,
                              cases=str(Path(cases_dir).resolve()), data=str(Path(data_dir).resolve())))
     log(f"accuracy study: {len(configs)} configurations, {len(todo)} to run, {workers} at a time")
-    # coarse resolutions first: an interrupted study has whole resolutions done
-    todo.sort(key=lambda s: (-s["l0"], s["scene"] != "hydrostatic"))
+    # coarse resolutions first, so an interrupted study has whole resolutions done; at each
+    # resolution the dam breaks (shorter) before the still tanks
+    todo.sort(key=lambda s: (-s["l0"], s["scene"] != "dam_break"))
     with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
         futs = {ex.submit(_child, s, runs_dir): s for s in todo}
         for f in as_completed(futs):
