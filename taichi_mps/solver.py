@@ -56,6 +56,7 @@ class MPSSolver:
         self.real = ti.f64 if case.solver.precision == "f64" else ti.f32
         self.parts = particles if particles is not None else build_particles(case)
         self.n = N = self.parts.n
+        self.n_fluid = self.parts.count(FLUID)
         cfg = ti.lang.impl.current_cfg()
         on_cpu = cfg.arch in (ti.x64, ti.arm64)
         # serial loops on the CPU below SERIAL_LIMIT particles: there each parallel task costs more in
@@ -143,7 +144,7 @@ class MPSSolver:
         self.half_skin = 0.5 * case.solver.skin * d.l0
         self.list_valid = False       # the neighbour list may be reused (see step)
         self.nd_mean0 = None          # mean n*/n0 of the fluid at the first step (volume check)
-        self.rebuilds = 0
+        self.n_built = 0              # active particles when the list was built (host copy)
         cap = case.solver.max_neighbours or default_capacity(D, cutoff_l0)
         grid_hi = np.array(hi) + margin
         grid_hi[1] = self.box_hi[1] + margin
@@ -639,7 +640,7 @@ class MPSSolver:
             self.sort_rows()
         if not self._list_still_valid(dt):
             self.grid.build(self.x, self.active, self.kind)
-            self.rebuilds += 1
+            self.n_built = int(self.grid.n_active[None])
         self.list_valid = True
         clock.lap("neighbours")
         drop = speed = 0.0
@@ -697,11 +698,11 @@ class MPSSolver:
         if self.has_dam:
             speed = max(speed, self.dam.speed(self.t + dt), self.dam.speed(self.t))
         move = 1.5 * dt * speed
-        return s[S_DISP] + move < self.half_skin and int(s[S_NACTIVE]) == self.grid.n_active[None]
+        return s[S_DISP] + move < self.half_skin and int(s[S_NACTIVE]) == self.n_built
 
     def neighbour_state(self):
         """What a checkpoint needs to rebuild the very list the run is using (see restore_neighbours)."""
-        return dict(x_ref=self.grid.x_ref.to_numpy(), n_active_built=np.array(self.grid.n_active[None]),
+        return dict(x_ref=self.grid.x_ref.to_numpy(), n_active_built=np.array(self.n_built),
                     list_valid=np.array(int(self.list_valid)))
 
     def restore_neighbours(self, x_ref, n_active_built, list_valid, stats):
@@ -709,7 +710,7 @@ class MPSSolver:
         (and makes the same rebuild decisions) as the uninterrupted run."""
         self.dv.from_numpy(np.asarray(x_ref))
         self.grid.build(self.dv, self.active, self.kind)
-        self.grid.n_active[None] = int(n_active_built)
+        self.n_built = int(n_active_built)
         self.list_valid = bool(int(list_valid))
         self.last_stats = np.asarray(stats)
 
@@ -718,7 +719,7 @@ class MPSSolver:
         0.5 l0^2 / (2 D nu), 0.25 sqrt(l0 / g)), stopping below dt_min; otherwise stop when the
         Courant number passes courant_max."""
         tm = self.case.time
-        n_fl = self.parts.count(FLUID)
+        n_fl = self.n_fluid
         if self.nd_mean0 is None:
             self.nd_mean0 = o["nd_mean"]
         change = self.nd_mean0 / o["nd_mean"] - 1.0 if o["nd_mean"] > 0 else math.inf
