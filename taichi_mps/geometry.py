@@ -95,6 +95,10 @@ def build_particles(case: Case) -> Particles:
         xd, kd = dam_particles(case)
         x1 = case.dam.x + case.dam.thickness_layers * case.domain.l0
         under = (xt[:, 0] > case.dam.x) & (xt[:, 0] < x1) & (xt[:, 1] < 0)
+        if case.domain.dim == 3:
+            # only under the plate itself: the side walls' layers below the floor stay, or
+            # water at the plate's foot runs out through the gap between plate and side wall
+            under &= (xt[:, 2] > 0.0) & (xt[:, 2] < case.domain.tank_width)
         xt, kt = xt[~under], kt[~under]
         parts_x[1], parts_k[1] = xt, kt
         parts_d[1] = np.zeros(len(xt), bool)

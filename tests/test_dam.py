@@ -60,3 +60,23 @@ def test_dam_particles_follow_the_prescribed_motion():
     act = s.active.to_numpy().astype(bool)[s.parts.is_dam]
     assert act.any() and np.all(x[act, 1] < 0) and np.all(x[act, 1] > -s.sink)
     np.testing.assert_allclose(x[act, 1], y0[act] - 0.2, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["gradual_dam_2d", "gradual_dam_3d"])
+def test_sunk_dam_fills_exactly_the_floor_it_replaced(name):
+    """Once the plate has sunk by its height, its part inside the floor layers and the tank
+    particles together are exactly the tank's wall lattice without a dam: no hole (water ran
+    out through one at the plate's foot next to the 3D side walls) and no doubled site."""
+    from taichi_mps.geometry import build_particles, tank_particles
+    from taichi_mps.kinds import FLUID
+    case = case_file(name, **{"domain.l0": 0.02})
+    l0 = case.domain.l0
+    sink = (case.domain.wall_layers + case.domain.dummy_layers) * l0
+    parts = build_particles(case)
+    x = parts.x.copy()
+    x[parts.is_dam, 1] -= case.dam.height
+    keep = (parts.kind != FLUID) & (~parts.is_dam | (x[:, 1] > -sink))
+    sites = np.rint(x[keep] / l0 - 0.5).astype(int)
+    full = np.rint(tank_particles(case)[0] / l0 - 0.5).astype(int)
+    assert len(np.unique(sites, axis=0)) == len(sites)
+    assert set(map(tuple, sites)) == set(map(tuple, full))
