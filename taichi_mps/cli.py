@@ -3,7 +3,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .backend import ARCHS, BackendError, init_taichi
+from .backend import ARCHS, BackendError, fit_case, init_taichi
 from .case import CaseError, load_case
 
 
@@ -118,6 +118,15 @@ def _finish(s):
     return 0
 
 
+def start_backend(arch, threads, case):
+    """Start Taichi on ``arch`` for ``case``; returns the case as it runs there (f32 where the
+    backend has no f64) and logs the backend and precision."""
+    init_taichi(arch, threads, case.solver.precision)
+    case = fit_case(case)
+    print(f"backend: {arch}, {case.solver.precision}")
+    return case
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
@@ -129,7 +138,10 @@ def main(argv=None):
                       file=sys.stderr)
                 return 2
             case = _load(out / "case.toml")
-            init_taichi(args.arch, args.threads, case.solver.precision)
+            if start_backend(args.arch, args.threads, case).solver.precision != case.solver.precision:
+                # a resumed run equals the uninterrupted one bit for bit: not in another precision
+                raise BackendError(f"cannot resume a {case.solver.precision} run on {args.arch} in f32; "
+                                   f"resume it on a backend with f64 (e.g. --arch cpu)")
             from .runner import resume_run
             return _finish(resume_run(out, end_time=args.end_time, checkpoint_every=args.checkpoint_every))
         if args.command == "study" and args.which == "stability":
@@ -203,13 +215,13 @@ def main(argv=None):
             out = Path(args.out)
             if out.exists() and any(out.iterdir()) and not args.force:
                 raise OutputExistsError(f"{out}: directory is not empty; use --force to overwrite")
-            init_taichi(args.arch, args.threads, case.solver.precision)
+            case = start_backend(args.arch, args.threads, case)
             from .runner import run_case
             return _finish(run_case(case, out, end_time=args.end_time, frames_every=args.frames_every,
                                     force=args.force, render=not args.no_frames,
                                     checkpoint_every=args.checkpoint_every))
         if args.command == "bench":
-            init_taichi(args.arch, args.threads, case.solver.precision)
+            case = start_backend(args.arch, args.threads, case)
             from .bench import bench, print_bench
             res = bench(case, steps=args.steps, warmup=args.warmup, threads=args.threads)
             print_bench(res)
