@@ -74,27 +74,30 @@ def gradient_constant(dim: int, kind: str, re: float, l0: float = 1.0) -> float:
     return float(dim / (r * r * gradient_weight(kind, r, re)).sum())
 
 
-def lattice_shear_stiffness(dim: int, kind: str, re: float, nk: int = 17) -> float:
+def lattice_shear_stiffness(dim: int, kind: str, re: float, nk: int | None = None) -> float:
     """Least eigenvalue over the Brillouin zone of the stiffness of a uniformly loaded square
-    lattice whose pairs repel with f(r) = C r g(r) (pressure pre-stress, per unit 2P/rho):
-    K_ab = -[f'(r) e_a e_b + f(r)/r (delta_ab - e_a e_b)], D(k) = sum_j K_j (1 - cos k.r_j).
-    Negative: some lattice mode (e.g. alternate rows sliding) grows under load. 2D only."""
-    if dim != 2:
-        raise ValueError("2D only")
-    d = lattice_offsets(2, re, 1.0)
+    (2D) or cubic (3D) lattice whose pairs repel with f(r) = C r g(r) (pressure pre-stress, per
+    unit 2P/rho): K_ab = -[f'(r) e_a e_b + f(r)/r (delta_ab - e_a e_b)], D(k) = sum_j K_j (1 - cos k.r_j),
+    k on an nk^dim grid of [0, pi]^dim (default 17 in 2D, 13 in 3D).
+    Negative: some lattice mode (e.g. alternate rows sliding) grows under load."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim = {dim}: expected 2 or 3")
+    nk = nk or (17 if dim == 2 else 13)
+    d = lattice_offsets(dim, re, 1.0)
     r = np.linalg.norm(d, axis=1)
-    C = gradient_constant(2, kind, re)
+    C = gradient_constant(dim, kind, re)
     f = C * r * gradient_weight(kind, r, re)
     h = 1e-6
     fp = C * ((r + h) * gradient_weight(kind, r + h, re) - (r - h) * gradient_weight(kind, r - h, re)) / (2 * h)
     e = d / r[:, None]
     ee = e[:, :, None] * e[:, None, :]
-    K = -(fp[:, None, None] * ee + (f / r)[:, None, None] * (np.eye(2)[None] - ee))
+    K = -(fp[:, None, None] * ee + (f / r)[:, None, None] * (np.eye(dim)[None] - ee))
     worst = np.inf
-    for kx in np.linspace(0, np.pi, nk):
-        for ky in np.linspace(0, np.pi, nk):
-            if kx == 0 and ky == 0:
-                continue
-            Dk = (K * (1 - np.cos(d @ np.array([kx, ky])))[:, None, None]).sum(axis=0)
-            worst = min(worst, float(np.linalg.eigvalsh(Dk).min()))
+    ks = np.linspace(0, np.pi, nk)
+    for k in itertools.product(*([ks] * dim)):
+        k = np.array(k)
+        if not k.any():
+            continue
+        Dk = (K * (1 - np.cos(d @ k))[:, None, None]).sum(axis=0)
+        worst = min(worst, float(np.linalg.eigvalsh(Dk).min()))
     return worst

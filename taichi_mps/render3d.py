@@ -560,3 +560,17 @@ class Renderer3D:
             except OSError:
                 pass
             raise
+
+
+def tank_renderer(case, max_particles, view="perspective", vmin=None, vmax=None, label="Pa", width_px=None):
+    """A :class:`Renderer3D` framing the case's tank (inner box plus its wall layers), walls
+    on the camera's side culled; colour scale from ``output.pressure_min/max`` unless given."""
+    lo, hi = case.tank_box()
+    d = case.domain
+    m = (d.wall_layers + d.dummy_layers + 1) * d.l0
+    o = case.output
+    return Renderer3D(box_min=tuple(a - m for a in lo), box_max=tuple(a + m for a in hi), view=view,
+                      vmin=o.pressure_min if vmin is None else vmin, vmax=o.pressure_max if vmax is None else vmax,
+                      label=label, particle_radius=0.6 * d.l0, max_particles=max_particles,
+                      width_px=o.image_width if width_px is None else width_px,
+                      tank_min=tuple(lo), tank_max=tuple(hi))

@@ -155,13 +155,21 @@ class Runner:
         self.solver = (solver_factory or MPSSolver)(case)
         self.counts = self.solver.counts()
         self.renderer = None
-        if render:
+        if render and case.domain.dim == 3:
+            from .render3d import tank_renderer
+            r3 = tank_renderer(case, self.solver.n)
+            self.renderer = r3
+            self._draw = lambda path, s: r3.save_png(path, s["x"], s["kind"], s["p"], s["active"], s["t"],
+                                                     is_dam=s["is_dam"])
+        elif render:
             from .render import Renderer
             lo, hi = case.tank_box()
             l0 = case.domain.l0
             m = (case.domain.wall_layers + case.domain.dummy_layers + 1) * l0
             self.renderer = Renderer((lo[0] - m, lo[1] - m), (hi[0] + m, hi[1] + m), case.output.pressure_min,
                                      case.output.pressure_max, 0.6 * l0, self.solver.n, case.output.image_width)
+            self._draw = lambda path, s: self.renderer.save_png(path, s["x"], s["kind"], s["is_dam"], s["p"],
+                                                                s["active"], s["t"])
         self.probes = list(case.probes)
         self.rec_t, self.rec_pp, self.rec_pd, self.rec_nd, self.rec_fx = [], [], [], [], []
         self.stats_rows, self.cg_iters = [], []
@@ -236,8 +244,7 @@ class Runner:
                      kind=snap["kind"], active=snap["active"], is_dam=snap["is_dam"])
         if self.renderer is not None:
             tmp = self.out / "frames" / f"{name}.tmp.png"
-            self.renderer.save_png(tmp, snap["x"], snap["kind"], snap["is_dam"], snap["p"], snap["active"],
-                                   snap["t"])
+            self._draw(tmp, snap)
             os.replace(tmp, self.out / "frames" / f"{name}.png")
         self.frame_times.append(float(snap["t"]))
         if self.case.output.vtk:

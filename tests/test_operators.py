@@ -142,6 +142,9 @@ def test_gradient_constants_and_loaded_lattice_stiffness():
     # (alternate rows sliding), the 'sqrt' weight none (README, 'the still tank')
     assert lattice_shear_stiffness(2, "paper", 2.1) == pytest.approx(-0.4136, abs=1e-3)
     assert lattice_shear_stiffness(2, "sqrt", 2.3) > 0.005
+    # on the cubic lattice the same radius has a negative mode, 2.47 none (README, 'the 3D still tank')
+    assert lattice_shear_stiffness(3, "sqrt", 2.3) == pytest.approx(-0.212, abs=2e-3)
+    assert lattice_shear_stiffness(3, "sqrt", 2.47) > 0.02
 
 
 @pytest.mark.parametrize("source", ["compression", "interior", "full"])
