@@ -56,6 +56,9 @@ def build_parser():
     b.add_argument("--arch", default="cpu", choices=sorted(ARCHS))
     b.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
     b.add_argument("--json", default=None, help="write the results as JSON to this file")
+    mm = sub.add_parser("memory", help="bytes per particle and the largest scene that fits, from the field layout")
+    mm.add_argument("case")
+    mm.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
     w = sub.add_parser("sweep", help="run a case for each value of one or more parameters")
     w.add_argument("case")
     w.add_argument("--param", action="append", required=True, metavar="TABLE.KEY=V1,V2,...",
@@ -207,6 +210,12 @@ def main(argv=None):
             print("error: bench needs a case file (or --suite)", file=sys.stderr)
             return 2
         case = load_case(args.case, parse_overrides(args.set))
+        if args.command == "memory":
+            init_taichi("cpu", None, case.solver.precision)
+            from .memory import format_report, memory_report
+            from .solver import MPSSolver
+            print(format_report(case, memory_report(MPSSolver(case))))
+            return 0
         if args.command == "sweep":
             from .sweep import parse_params, sweep
             res = sweep(args.case, parse_params(args.param), Path(args.out), workers=args.workers,

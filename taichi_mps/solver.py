@@ -160,7 +160,8 @@ class MPSSolver:
         if pre == "ssor" and not self.serial_cg:
             raise CaseError("solver.preconditioner = 'ssor': expected 'jacobi' or 'auto' on this backend, "
                             "since SSOR sweeps are sequential and run on the CPU only")
-        self.pcg = PCG(N, cap, real, self.serial_cg, case.solver.cg_tol, case.solver.cg_max_iter,
+        n_rows_max = int((self.parts.kind != DUMMY).sum())    # dummies never get a PPE row
+        self.pcg = PCG(n_rows_max, cap, real, self.serial_cg, case.solver.cg_tol, case.solver.cg_max_iter,
                        case.solver.cg_check_every, pre, case.solver.ssor_omega)
         self.row_of = ti.field(ti.i32, N)
         self.part_of = ti.field(ti.i32, N)
