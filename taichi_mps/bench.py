@@ -15,7 +15,8 @@ import numpy as np
 SUITE = [
     ("gradual_2d_l0.002", "gradual_dam_2d.toml", [], 100, 400),
     ("gradual_2d_l0.001", "gradual_dam_2d.toml", ["domain.l0=0.001"], 50, 200),
-    ("hydrostatic_3d_l0.004", "hydrostatic_3d.toml", [], 5, 20),
+    # the 3D case file's own settings are the quick-look ones (f32, tol 1e-4): here f64 at the 2D default tol
+    ("gradual_3d_l0.004", "gradual_dam_3d.toml", ["solver.cg_tol=1e-8"], 5, 20),
 ]
 F32_MIN_TOL = 1e-6
 
