@@ -209,9 +209,9 @@ class Runner:
         z = np.load(self.out / CHECKPOINT)
         meta = json.loads(str(z["meta"]))
         s = self.solver
-        s.x.from_numpy(z["x"])
-        s.v.from_numpy(z["v"])
-        s.p.from_numpy(z["p"])
+        s.x.from_numpy(z["x"].astype(s.np_real))
+        s.v.from_numpy(z["v"].astype(s.np_real))
+        s.p.from_numpy(z["p"].astype(s.np_real))
         s.active.from_numpy(z["active"])
         s.stats.from_numpy(z["stats"])
         if "order" in z:

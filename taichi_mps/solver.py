@@ -54,6 +54,7 @@ class MPSSolver:
         self.dim = D = d.dim
         self.l0 = d.l0
         self.real = ti.f64 if case.solver.precision == "f64" else ti.f32
+        self.np_real = np.float64 if self.real == ti.f64 else np.float32
         self.parts = particles if particles is not None else build_particles(case)
         self.n = N = self.parts.n
         self.n_fluid = self.parts.count(FLUID)
@@ -181,17 +182,17 @@ class MPSSolver:
         self.n_pr = n_pr
         self.stats = ti.field(real, N_STATS + 2 * n_pr)
         if self.has_probes:
-            self.probe_x.from_numpy(np.array([p.position for p in case.probes], dtype=float))
+            self.probe_x.from_numpy(np.array([p.position for p in case.probes], dtype=self.np_real))
 
         # ---- initial state
         x_init = self.parts.x.astype(np.float64).copy()
-        self.x0.from_numpy(x_init)
+        self.x0.from_numpy(x_init.astype(self.np_real))
         act = np.ones(N, np.int32)
         if self.has_dam and self.dam.instantaneous:
             # T = 0: the plate is at its final place at t = 0 (only its part in the floor stays)
             x_init[self.parts.is_dam, 1] -= self.dam.zdd
             act[self.parts.is_dam & (x_init[:, 1] < -self.sink)] = 0
-        self.x.from_numpy(x_init)
+        self.x.from_numpy(x_init.astype(self.np_real))
         self.kind.from_numpy(self.parts.kind.astype(np.int32))
         self.is_dam.from_numpy(self.parts.is_dam.astype(np.int32))
         self.active.from_numpy(act)
@@ -289,7 +290,10 @@ class MPSSolver:
             ti.atomic_min(self.stats[S_NAN_IDX], i)
 
     @ti.kernel
-    def _predict(self, dt: ti.f64, drop_new: ti.f64, speed_new: ti.f64):
+    def _predict(self, dt_: ti.f64, drop_new_: ti.f64, speed_new_: ti.f64):
+        dt = ti.cast(dt_, self.real)    # f64 arguments, computed in the case's precision
+        drop_new = ti.cast(drop_new_, self.real)
+        speed_new = ti.cast(speed_new_, self.real)
         g = ti.Vector.zero(self.real, self.dim)
         g[1] = -self.gravity
         self.stats[S_NAN_IDX] = BIG
@@ -349,10 +353,11 @@ class MPSSolver:
                 self.surf[i] = s
 
     @ti.kernel
-    def _assemble(self, dt: ti.f64):
+    def _assemble(self, dt_: ti.f64):
         """Rows of the sign-flipped mixed-source PPE, eq. (7):
         -lap P_i = -(1-gamma) rho/dt div u*_i + gamma rho/dt^2 (n*_i - n0)/n0,
         Dirichlet P = 0 on surface particles; dummies take no part."""
+        dt = ti.cast(dt_, self.real)    # f64 arguments, computed in the case's precision
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             unk = 0
@@ -492,7 +497,7 @@ class MPSSolver:
     def operators_of(self, phi):
         """(Laplacian, gradient) of a particle field phi at the current positions (for tests)."""
         self.grid.build(self.x, self.active, self.kind)
-        self.p.from_numpy(np.asarray(phi, dtype=float))
+        self.p.from_numpy(np.asarray(phi, dtype=self.np_real))
         self._operators_of_p()
         return self.div.to_numpy(), self.dv.to_numpy()
 
@@ -521,7 +526,9 @@ class MPSSolver:
         return dv
 
     @ti.kernel
-    def _correct(self, dt: ti.f64, x_face: ti.f64):
+    def _correct(self, dt_: ti.f64, x_face_: ti.f64):
+        dt = ti.cast(dt_, self.real)    # f64 arguments, computed in the case's precision
+        x_face = ti.cast(x_face_, self.real)
         for k in ti.static([S_UMAX, S_NSURF, S_NFLUID, S_NDOWN, S_FLUX, S_PMAX, S_NDSUM]):
             self.stats[k] = 0.0
         ti.loop_config(serialize=self.serial)
@@ -709,7 +716,7 @@ class MPSSolver:
     def restore_neighbours(self, x_ref, n_active_built, list_valid, stats):
         """Rebuild the list at the positions it was built at, so a resumed run reuses the same list
         (and makes the same rebuild decisions) as the uninterrupted run."""
-        self.dv.from_numpy(np.asarray(x_ref))
+        self.dv.from_numpy(np.asarray(x_ref, dtype=self.np_real))
         self.grid.build(self.dv, self.active, self.kind)
         self.n_built = int(n_active_built)
         self.list_valid = bool(int(list_valid))
