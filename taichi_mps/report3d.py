@@ -25,10 +25,10 @@ import numpy as np
 from .report import IMPACT_WINDOW, _fmt, _plt, _save, load_sweep, run_measures
 
 FIG10_TIMES = (0.15, 0.3, 0.45, 0.6)
-PANEL_PX = 360                 # width of one rendered panel
+PANEL_PX = 320                 # width of one rendered panel
 PEAK_SPAN = 0.3                # [s] after arrival: the window of the peaks before the reflected wave
-PEAK_MIN_FRACTION = 0.3        # a peak counts if it reaches this fraction of the window's largest value
-PEAK_SEPARATION = 0.02         # [s] between counted peaks
+PEAK_MIN_FRACTION = 0.5        # a peak counts if it reaches this fraction of the window's largest value
+PEAK_SEPARATION = 0.05         # [s] between counted peaks
 
 
 def p1_peaks(t, p, arrival):
@@ -189,10 +189,13 @@ def _report_md(runs, rows, comp, files):
         pk = ", ".join(f"{t:.3f}: {p:.0f}" for t, p in m["peaks"]) or "—"
         L.append(f"| {r.T:g} | {m['status']} | {m['t_end']:.3f} | {r.summary['n_total']} | "
                  f"{m['arrival_P1_s']:.3f} | {m['impact_P1_Pa']:.0f} at {m['impact_P1_time_s']:.3f} | {pk} | "
-                 f"{m['escaped']} | {m['fluid_lost']} | {m['steps']} | {m['wall_time_s'] / 60:.1f} min |")
+                 f"{m['escaped']} ({100 * m['escaped'] / r.summary['n_fluid']:.2f} %) | {m['fluid_lost']} | {m['steps']} | "
+                 f"{m['wall_time_s'] / 60:.1f} min |")
     L += ["", f"Peaks: local maxima of the filtered P1 series within {PEAK_SPAN:g} s after arrival that reach "
           f"{PEAK_MIN_FRACTION:g} of that window's largest value, at least {1000 * PEAK_SEPARATION:g} ms apart. "
-          f"First impact: the largest filtered P1 within {IMPACT_WINDOW:g} s after arrival (as in 2D).", ""]
+          f"First impact: the largest filtered P1 within {IMPACT_WINDOW:g} s after arrival (as in 2D). "
+          "Escaped: fluid particles that left the domain, deactivated and counted (of the fluid); lost: those "
+          "neither active nor counted.", ""]
     if comp:
         L += ["## 2D against 3D", "",
               "| T [s] | arrival 2D [s] | arrival 3D [s] | difference | first impact 2D [Pa] | 3D [Pa] | difference |",

@@ -16,7 +16,7 @@ def test_p1_peaks_finds_separated_maxima_after_arrival():
     p = 1000 * np.exp(-((t - 0.40) / 0.01) ** 2) + 600 * np.exp(-((t - 0.47) / 0.01) ** 2) \
         + 100 * np.exp(-((t - 0.52) / 0.01) ** 2) + 2000 * np.exp(-((t - 0.2) / 0.01) ** 2)
     pk = p1_peaks(t, p, arrival=0.35)
-    # the one before arrival and the one under 30 % of the window's largest are not counted
+    # the one before arrival and the one under half the window's largest are not counted
     assert [round(a, 3) for a, _ in pk] == [0.4, 0.47]
     assert pk[0][1] == pytest.approx(1000, rel=1e-3) and pk[1][1] == pytest.approx(600, rel=1e-3)
     assert p1_peaks(t, p, arrival=float("nan")) == []
