@@ -9,6 +9,7 @@ Input: a sweep directory of 3D runs that differ in ``dam.T``. Output:
   (:class:`taichi_mps.render3d.Renderer3D`, z-buffered shaded spheres), one row per T in
   ``fig10_flow.png``, and ``fig10_side.png``: the orthographic side view coloured by speed;
 - ``fig11_p1.png``: P1 pressure against time for every T;
+- ``probes_T{T}.csv``: each run's probe table (t, raw and filtered P1), copied;
 - ``comparison_2d_3d.csv``: arrival and first impact against a 2D sweep's ``summary.csv``;
 - ``REPORT.md``: the tables, with the paper's statements beside what the runs give.
 
@@ -120,6 +121,12 @@ def make_report_3d(sweep_dir: Path, out: Path, compare_2d=None):
                      peak2_Pa=pk[1][1])
             w.writerow([_fmt(m.get(c, "")) for c in cols])
     files.append("summary.csv")
+
+    # the probe tables of the runs, as the runs wrote them
+    for r, _ in done:
+        name = f"probes_T{r.T:g}.csv"
+        (out / name).write_bytes((r.dir / "probes.csv").read_bytes())
+        files.append(name)
 
     # Fig. 10 analogues: perspective by pressure, side view by speed
     if done:

@@ -54,6 +54,7 @@ def test_report_3d_rows_are_the_run_summaries(tiny_report_3d):
         s = json.loads((runs / f"dam.T={r['T']}" / "summary.json").read_text())
         assert float(r["wall_time_s"]) == pytest.approx(s["wall_time_s"], rel=1e-5)
         assert int(r["fluid_lost"]) == s["n_fluid"] - s["n_fluid_active_end"] - s["n_escaped"] == 0
+        assert (out / f"probes_T{r['T']}.csv").read_bytes() == (runs / f"dam.T={r['T']}" / "probes.csv").read_bytes()
     comp = list(csv.DictReader(open(out / "comparison_2d_3d.csv")))
     assert [float(c["T"]) for c in comp] == [0.2]          # only the T the 2D table has
     assert float(comp[0]["arrival_2d_s"]) == 0.25
