@@ -156,6 +156,48 @@ def _as_colormap(colormap):
     return colormap  # a matplotlib.colors.Colormap instance
 
 
+def draw_time(img, t, anchor, scale, rgb):
+    """``t = 0.123 s`` at anchor (align, x, y): left-aligned at x, or right-aligned to end at x."""
+    label = f"t = {float(t):.3f} s"
+    align, ax, ay = anchor
+    if align == "right":
+        ax = ax - text_width(label, scale)
+    draw_text(img, label, ax, ay, scale, rgb)
+
+
+def particle_arrays(x, dims, max_particles, kind, value, value_name, is_dam, active):
+    """The inputs of a frame as arrays, checked: x (N, D) with D in ``dims``, and kind, the
+    colour value, is_dam (None = none) and active (None = all) of N entries each."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] not in dims:
+        raise ValueError(f"x must have shape {' or '.join(f'(N, {d})' for d in dims)}, got {x.shape}")
+    n = x.shape[0]
+    if n > max_particles:
+        raise ValueError(f"{n} particles exceed max_particles={max_particles}")
+    kind = np.asarray(kind).reshape(-1)
+    value = np.asarray(value, dtype=np.float64).reshape(-1)
+    is_dam = np.zeros(n, dtype=bool) if is_dam is None else np.asarray(is_dam, dtype=bool).reshape(-1)
+    active = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool).reshape(-1)
+    for name, arr in (("kind", kind), (value_name, value), ("is_dam", is_dam), ("active", active)):
+        if arr.shape[0] != n:
+            raise ValueError(f"{name} has {arr.shape[0]} entries, x has {n}")
+    if n and not np.all(np.isin(kind, (FLUID, WALL, DUMMY))):
+        raise ValueError("kind entries must be 0 (FLUID), 1 (WALL) or 2 (DUMMY)")
+    return x, kind, value, is_dam, active
+
+
+@ti.func
+def disc_bounds(px, py, R, h, w):
+    """Pixel holding a disc's centre (cc, rc) and the clipped pixel box it covers (c0..c1, r0..r1)."""
+    cc = ti.cast(ti.floor(px), ti.i32)
+    rc = ti.cast(ti.floor(py), ti.i32)
+    c0 = ti.max(0, ti.cast(ti.floor(px - R), ti.i32))
+    c1 = ti.min(w - 1, ti.cast(ti.floor(px + R), ti.i32))
+    r0 = ti.max(0, ti.cast(ti.floor(py - R), ti.i32))
+    r1 = ti.min(h - 1, ti.cast(ti.floor(py + R), ti.i32))
+    return cc, rc, c0, c1, r0, r1
+
+
 # --------------------------------------------------------------------------------------
 @ti.data_oriented
 class Renderer:
@@ -311,12 +353,7 @@ class Renderer:
         for i in range(m):
             px = self._pos[i][0]
             py = self._pos[i][1]
-            cc = ti.cast(ti.floor(px), ti.i32)  # pixel holding the centre
-            rc = ti.cast(ti.floor(py), ti.i32)
-            c0 = ti.max(0, ti.cast(ti.floor(px - radius), ti.i32))
-            c1 = ti.min(w - 1, ti.cast(ti.floor(px + radius), ti.i32))
-            r0 = ti.max(0, ti.cast(ti.floor(py - radius), ti.i32))
-            r1 = ti.min(h - 1, ti.cast(ti.floor(py + radius), ti.i32))
+            cc, rc, c0, c1, r0, r1 = disc_bounds(px, py, radius, h, w)
             for r in range(r0, r1 + 1):
                 dy = ti.cast(r, ti.f32) + half - py
                 for c in range(c0, c1 + 1):
@@ -346,23 +383,7 @@ class Renderer:
         (None = all); t: simulated time in s. Among overlapping discs the one drawn last
         wins: the larger index in 2D, the smaller z (ties: larger index) in 3D.
         """
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] not in (2, 3):
-            raise ValueError(f"x must have shape (N, 2) or (N, 3), got {x.shape}")
-        n = x.shape[0]
-        if n > self.max_particles:
-            raise ValueError(f"{n} particles exceed max_particles={self.max_particles}")
-        kind = np.asarray(kind).reshape(-1)
-        p = np.asarray(p, dtype=np.float64).reshape(-1)
-        is_dam = (np.zeros(n, dtype=bool) if is_dam is None
-                  else np.asarray(is_dam, dtype=bool).reshape(-1))
-        active = (np.ones(n, dtype=bool) if active is None
-                  else np.asarray(active, dtype=bool).reshape(-1))
-        for name, arr in (("kind", kind), ("is_dam", is_dam), ("p", p), ("active", active)):
-            if arr.shape[0] != n:
-                raise ValueError(f"{name} has {arr.shape[0]} entries, x has {n}")
-        if n and (kind.min() < FLUID or kind.max() > DUMMY):
-            raise ValueError("kind entries must be 0 (FLUID), 1 (WALL) or 2 (DUMMY)")
+        x, kind, p, is_dam, active = particle_arrays(x, (2, 3), self.max_particles, kind, p, "p", is_dam, active)
 
         s = self.px_per_m
         R = self.radius_px
@@ -402,11 +423,7 @@ class Renderer:
         return out
 
     def _draw_time(self, img, t):
-        label = f"t = {float(t):.3f} s"
-        align, ax, ay = self._time_anchor
-        if align == "right":
-            ax = ax - text_width(label, self.font_scale)
-        draw_text(img, label, ax, ay, self.font_scale, self.TEXT_RGB)
+        draw_time(img, t, self._time_anchor, self.font_scale, self.TEXT_RGB)
 
     def save_png(self, path, x, kind, is_dam, p, active, t) -> None:
         """Render a frame and write it to ``path`` as an RGB PNG (parent folders created)."""

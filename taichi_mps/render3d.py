@@ -68,8 +68,9 @@ import tempfile
 import numpy as np
 import taichi as ti
 
-from .kinds import DUMMY, FLUID, WALL
-from .render import GLYPH_ADVANCE, GLYPH_H, _as_colormap, _fmt_value, draw_text, text_width
+from .kinds import DUMMY, WALL
+from .render import (GLYPH_ADVANCE, GLYPH_H, _as_colormap, _fmt_value, disc_bounds, draw_text, draw_time,
+                     particle_arrays, text_width)
 
 __all__ = ["Renderer3D"]
 
@@ -383,12 +384,7 @@ class Renderer3D:
             py = self._pos[i][1]
             R = self._rad[i]
             inv_r2 = one / (R * R)
-            cc = ti.cast(ti.floor(px), ti.i32)  # pixel holding the centre
-            rc = ti.cast(ti.floor(py), ti.i32)
-            c0 = ti.max(0, ti.cast(ti.floor(px - R), ti.i32))
-            c1 = ti.min(w - 1, ti.cast(ti.floor(px + R), ti.i32))
-            r0 = ti.max(0, ti.cast(ti.floor(py - R), ti.i32))
-            r1 = ti.min(h - 1, ti.cast(ti.floor(py + R), ti.i32))
+            cc, rc, c0, c1, r0, r1 = disc_bounds(px, py, R, h, w)
             for r in range(r0, r1 + 1):
                 dy = ti.cast(r, ti.f32) + half - py
                 for c in range(c0, c1 + 1):
@@ -440,24 +436,9 @@ class Renderer3D:
         are never drawn; with ``cull_walls`` the near walls are left out. The nearest sphere
         surface wins per pixel; the image does not depend on the particles' order.
         """
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != 3:
-            raise ValueError(f"x must have shape (N, 3), got {x.shape}")
+        x, kind, value, is_dam, active = particle_arrays(x, (3,), self.max_particles, kind, value, "value",
+                                                         is_dam, active)
         n = x.shape[0]
-        if n > self.max_particles:
-            raise ValueError(f"{n} particles exceed max_particles={self.max_particles}")
-        kind = np.asarray(kind).reshape(-1)
-        value = np.asarray(value, dtype=np.float64).reshape(-1)
-        is_dam = (np.zeros(n, dtype=bool) if is_dam is None
-                  else np.asarray(is_dam, dtype=bool).reshape(-1))
-        active = (np.ones(n, dtype=bool) if active is None
-                  else np.asarray(active, dtype=bool).reshape(-1))
-        for name, arr in (("kind", kind), ("value", value), ("is_dam", is_dam),
-                          ("active", active)):
-            if arr.shape[0] != n:
-                raise ValueError(f"{name} has {arr.shape[0]} entries, x has {n}")
-        if n and not np.all(np.isin(kind, (FLUID, WALL, DUMMY))):
-            raise ValueError("kind entries must be 0 (FLUID), 1 (WALL) or 2 (DUMMY)")
         if isinstance(show, str):
             show = (show,)
         show = tuple(show)
@@ -531,11 +512,7 @@ class Renderer3D:
         return out
 
     def _draw_time(self, img, t):
-        label = f"t = {float(t):.3f} s"
-        align, ax, ay = self._time_anchor
-        if align == "right":
-            ax = ax - text_width(label, self.font_scale)
-        draw_text(img, label, ax, ay, self.font_scale, self.TEXT_RGB)
+        draw_time(img, t, self._time_anchor, self.font_scale, self.TEXT_RGB)
 
     def save_png(self, path, x, kind, value, active, t, is_dam=None,
                  show=("fluid", "wall")) -> None:

@@ -310,7 +310,7 @@ class Runner:
     def loop(self, first_frame=True):
         import signal
         from .solver import SimulationError
-        case, solver, l0 = self.case, self.solver, self.case.domain.l0
+        case, solver = self.case, self.solver
         self.t_loop = time.perf_counter()
         self.steps_at_start = solver.steps
         prog = Progress(self.end_time)

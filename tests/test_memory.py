@@ -1,5 +1,4 @@
 """Memory from the field layout: each field's size is what its data occupies."""
-import numpy as np
 
 from taichi_mps.memory import field_bytes, memory_report, solver_fields
 from taichi_mps.solver import MPSSolver

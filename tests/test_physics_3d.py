@@ -1,6 +1,5 @@
 """3D physics at coarse resolution, from the same solver code with D = 3 (tolerances per test)."""
 import numpy as np
-import pytest
 
 from taichi_mps.measures import surge_front
 from taichi_mps.solver import MPSSolver
