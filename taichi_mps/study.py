@@ -500,8 +500,8 @@ def _l0_of(run_dir):
     return load_case(Path(run_dir) / "case.toml").domain.l0
 
 
+def run_stability(cases_dir, runs_dir, out_dir, workers=2, only=None, log=print):
     from .sweep import run_one
-    from .sweep import is_finished, run_one
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     specs = []
