@@ -156,6 +156,52 @@ def _as_colormap(colormap):
     return colormap  # a matplotlib.colors.Colormap instance
 
 
+def make_band(W, lut, vmin, vmax, label, background, text_rgb, both_ends=True):
+    """The band under the plot: colour bar (1 px dark frame), its min and max labels (the max
+    with the unit ``label``) and the place of the time stamp.
+
+    Returns (band, scale, min_label, max_label, time_anchor, bar_box) where time_anchor is
+    (align, col, row relative to the band top) and bar_box (row, col, h, w) in the band."""
+    s = max(1, int(round(W / 400)))
+    pad, margin = 3 * s, 4 * s
+    bar_h, gap, txt_h = 6 * s, 2 * s, GLYPH_H * s
+    min_label = _fmt_value(vmin)
+    max_label = _fmt_value(vmax) + (f" {label}" if label else "")
+    n_lut = lut.shape[0]
+    bar_w = max(16, min(W // 2, 256 * s))
+    bar_x0 = margin
+    labels_w = text_width(min_label, s) + 2 * GLYPH_ADVANCE * s + text_width(max_label, s)
+    left_w = max(bar_w, labels_w)
+    time_w = text_width("t = 9999.999 s", s)
+    row1_h = pad + bar_h + gap + txt_h + pad
+    side_by_side = bar_x0 + left_w + 2 * margin + time_w <= W - margin
+    band_h = row1_h if side_by_side else row1_h + txt_h + pad
+
+    band = np.empty((band_h, W, 3), dtype=np.uint8)
+    band[:] = background
+    bar_top = pad
+    if both_ends:   # both ends of the colormap appear at the ends of the bar, whatever its width
+        ramp = lut[np.rint(np.arange(bar_w) * (n_lut - 1) / (bar_w - 1)).astype(int)]
+    else:           # the 2D frames' bar: entry k * n_lut // bar_w (the last one missing at some widths)
+        ramp = lut[np.minimum(np.arange(bar_w) * n_lut // bar_w, n_lut - 1)]
+    band[bar_top:bar_top + bar_h, bar_x0:bar_x0 + bar_w] = ramp[None, :, :]
+    frame = (64, 64, 64)
+    band[bar_top - 1, bar_x0 - 1:bar_x0 + bar_w + 1] = frame
+    band[bar_top + bar_h, bar_x0 - 1:bar_x0 + bar_w + 1] = frame
+    band[bar_top - 1:bar_top + bar_h + 1, bar_x0 - 1] = frame
+    band[bar_top - 1:bar_top + bar_h + 1, bar_x0 + bar_w] = frame
+    lab_y = bar_top + bar_h + gap
+    draw_text(band, min_label, bar_x0, lab_y, s, text_rgb)
+    max_x = max(bar_x0 + bar_w - text_width(max_label, s),
+                bar_x0 + text_width(min_label, s) + 2 * GLYPH_ADVANCE * s)
+    draw_text(band, max_label, max_x, lab_y, s, text_rgb)
+    if side_by_side:  # right-aligned, vertically centred in the first row of the band
+        anchor = ("right", W - margin, (row1_h - txt_h) // 2)
+    else:  # narrow image: a second line under the colour bar
+        anchor = ("left", bar_x0, row1_h)
+    return band, s, min_label, max_label, anchor, (bar_top, bar_x0, bar_h, bar_w)
+
+
 def draw_time(img, t, anchor, scale, rgb):
     """``t = 0.123 s`` at anchor (align, x, y): left-aligned at x, or right-aligned to end at x."""
     label = f"t = {float(t):.3f} s"
@@ -283,48 +329,13 @@ class Renderer:
 
     # ------------------------------------------------------------------ layout (host)
     def _layout_band(self):
-        W = self.width
-        s = max(1, int(round(W / 400)))
-        self.font_scale = s
-        pad, margin = 3 * s, 4 * s
-        bar_h, gap, txt_h = 6 * s, 2 * s, GLYPH_H * s
-        self.min_label = _fmt_value(self.p_min)
-        self.max_label = _fmt_value(self.p_max) + " Pa"
-        bar_w = max(16, min(W // 2, 256 * s))
-        bar_x0 = margin
-        labels_w = text_width(self.min_label, s) + 2 * GLYPH_ADVANCE * s \
-            + text_width(self.max_label, s)
-        left_w = max(bar_w, labels_w)
-        time_w = text_width("t = 9999.999 s", s)
-        row1_h = pad + bar_h + gap + txt_h + pad
-        side_by_side = bar_x0 + left_w + 2 * margin + time_w <= W - margin
-        band_h = row1_h if side_by_side else row1_h + txt_h + pad
-        self.band_height = band_h
-        self.height = self.plot_height + band_h
-
-        band = np.empty((band_h, W, 3), dtype=np.uint8)
-        band[:] = self.BACKGROUND_RGB
-        # colour bar: left to right = p_min to p_max, 1 px dark frame
-        bar_top = pad
-        ramp = self.lut[np.minimum(np.arange(bar_w) * self.LUT_SIZE // bar_w,
-                                   self.LUT_SIZE - 1)]
-        band[bar_top:bar_top + bar_h, bar_x0:bar_x0 + bar_w] = ramp[None, :, :]
-        frame = (64, 64, 64)
-        band[bar_top - 1, bar_x0 - 1:bar_x0 + bar_w + 1] = frame
-        band[bar_top + bar_h, bar_x0 - 1:bar_x0 + bar_w + 1] = frame
-        band[bar_top - 1:bar_top + bar_h + 1, bar_x0 - 1] = frame
-        band[bar_top - 1:bar_top + bar_h + 1, bar_x0 + bar_w] = frame
-        lab_y = bar_top + bar_h + gap
-        draw_text(band, self.min_label, bar_x0, lab_y, s, self.TEXT_RGB)
-        max_x = max(bar_x0 + bar_w - text_width(self.max_label, s),
-                    bar_x0 + text_width(self.min_label, s) + 2 * GLYPH_ADVANCE * s)
-        draw_text(band, self.max_label, max_x, lab_y, s, self.TEXT_RGB)
-        self._band = band
-        self._bar_box = (self.plot_height + bar_top, bar_x0, bar_h, bar_w)  # row, col, h, w
-        if side_by_side:  # bottom-right corner, vertically centred in the band
-            self._time_anchor = ("right", W - margin, self.plot_height + (row1_h - txt_h) // 2)
-        else:  # narrow image: a second line under the colour bar
-            self._time_anchor = ("left", bar_x0, self.plot_height + row1_h)
+        (self._band, self.font_scale, self.min_label, self.max_label, anchor,
+         bar) = make_band(self.width, self.lut, self.p_min, self.p_max, "Pa", self.BACKGROUND_RGB, self.TEXT_RGB,
+                          both_ends=False)
+        self.band_height = self._band.shape[0]
+        self.height = self.plot_height + self.band_height
+        self._bar_box = (self.plot_height + bar[0],) + bar[1:]          # row, col, h, w
+        self._time_anchor = (anchor[0], anchor[1], self.plot_height + anchor[2])
 
     def world_to_pixel(self, x, y):
         """(row, col) of the image pixel containing world point (x, y) (may lie outside)."""

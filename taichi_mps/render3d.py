@@ -69,8 +69,7 @@ import numpy as np
 import taichi as ti
 
 from .kinds import DUMMY, WALL
-from .render import (GLYPH_ADVANCE, GLYPH_H, _as_colormap, _fmt_value, disc_bounds, draw_text, draw_time,
-                     particle_arrays, text_width)
+from .render import _as_colormap, disc_bounds, draw_time, make_band, particle_arrays
 
 __all__ = ["Renderer3D"]
 
@@ -97,49 +96,6 @@ def _finite_number(name, v):
     if not math.isfinite(f):
         raise ValueError(f"{name} must be finite, got {v!r}")
     return f
-
-
-def _make_band(W, lut, vmin, vmax, label, background, text_rgb):
-    """Colour bar band like :class:`taichi_mps.render.Renderer`'s, with a unit label.
-
-    Returns (band, scale, min_label, max_label, time_anchor, bar_box) where time_anchor is
-    (align, col, row relative to the band top) and bar_box (row, col, h, w) in the band."""
-    s = max(1, int(round(W / 400)))
-    pad, margin = 3 * s, 4 * s
-    bar_h, gap, txt_h = 6 * s, 2 * s, GLYPH_H * s
-    min_label = _fmt_value(vmin)
-    max_label = _fmt_value(vmax) + (f" {label}" if label else "")
-    n_lut = lut.shape[0]
-    bar_w = max(16, min(W // 2, 256 * s))
-    bar_x0 = margin
-    labels_w = text_width(min_label, s) + 2 * GLYPH_ADVANCE * s + text_width(max_label, s)
-    left_w = max(bar_w, labels_w)
-    time_w = text_width("t = 9999.999 s", s)
-    row1_h = pad + bar_h + gap + txt_h + pad
-    side_by_side = bar_x0 + left_w + 2 * margin + time_w <= W - margin
-    band_h = row1_h if side_by_side else row1_h + txt_h + pad
-
-    band = np.empty((band_h, W, 3), dtype=np.uint8)
-    band[:] = background
-    bar_top = pad
-    # both ends of the colormap appear at the ends of the bar, whatever its width
-    ramp = lut[np.rint(np.arange(bar_w) * (n_lut - 1) / (bar_w - 1)).astype(int)]
-    band[bar_top:bar_top + bar_h, bar_x0:bar_x0 + bar_w] = ramp[None, :, :]
-    frame = (64, 64, 64)
-    band[bar_top - 1, bar_x0 - 1:bar_x0 + bar_w + 1] = frame
-    band[bar_top + bar_h, bar_x0 - 1:bar_x0 + bar_w + 1] = frame
-    band[bar_top - 1:bar_top + bar_h + 1, bar_x0 - 1] = frame
-    band[bar_top - 1:bar_top + bar_h + 1, bar_x0 + bar_w] = frame
-    lab_y = bar_top + bar_h + gap
-    draw_text(band, min_label, bar_x0, lab_y, s, text_rgb)
-    max_x = max(bar_x0 + bar_w - text_width(max_label, s),
-                bar_x0 + text_width(min_label, s) + 2 * GLYPH_ADVANCE * s)
-    draw_text(band, max_label, max_x, lab_y, s, text_rgb)
-    if side_by_side:  # right-aligned, vertically centred in the first row of the band
-        anchor = ("right", W - margin, (row1_h - txt_h) // 2)
-    else:  # narrow image: a second line under the colour bar
-        anchor = ("left", bar_x0, row1_h)
-    return band, s, min_label, max_label, anchor, (bar_top, bar_x0, bar_h, bar_w)
 
 
 # --------------------------------------------------------------------------------------
@@ -316,7 +272,7 @@ class Renderer3D:
         self._rank_to_index = np.zeros(0, dtype=np.int64)
 
         (self._band, self.font_scale, self.min_label, self.max_label, anchor,
-         bar) = _make_band(self.width, self.lut, vmin, vmax, label, self.BACKGROUND_RGB,
+         bar) = make_band(self.width, self.lut, vmin, vmax, label, self.BACKGROUND_RGB,
                            self.TEXT_RGB)
         self.band_height = self._band.shape[0]
         self.height = self.plot_height + self.band_height
