@@ -16,8 +16,9 @@ from pathlib import Path
 
 import taichi as ti
 
+from .case import F32_MIN_TOL
+
 ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "opengl": "opengl", "metal": "metal"}
-F32_MIN_TOL = 1e-6      # the smallest CG tolerance f32 reaches (the solver refuses less)
 PROBE_TIMEOUT_S = 300
 
 # why a backend may not start, beside Taichi's own message (which is often just "not supported")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .case import F32_MIN_TOL
+
 # the suite: (name, case file under the cases directory, overrides, warm-up steps, measured steps)
 SUITE = [
     ("gradual_2d_l0.002", "gradual_dam_2d.toml", [], 100, 400),
@@ -18,7 +20,6 @@ SUITE = [
     # the 3D case file's own settings are the quick-look ones (f32, tol 1e-4): here f64 at the 2D default tol
     ("gradual_3d_l0.004", "gradual_dam_3d.toml", ["solver.cg_tol=1e-8"], 5, 20),
 ]
-F32_MIN_TOL = 1e-6
 
 
 def process_age_s():

@@ -18,6 +18,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
+F32_MIN_TOL = 1e-6      # the smallest CG tolerance f32 reaches (a relative residual; the solver refuses less)
+
+
 class CaseError(ValueError):
     """A case file (or an override) that cannot be run."""
 

@@ -154,11 +154,10 @@ class Runner:
         self.t_start = time.perf_counter()
         self.solver = (solver_factory or MPSSolver)(case)
         self.counts = self.solver.counts()
-        self.renderer = None
+        self._draw = None             # (path, snapshot) -> PNG frame, or None without frames
         if render and case.domain.dim == 3:
             from .render3d import tank_renderer
             r3 = tank_renderer(case, self.solver.n)
-            self.renderer = r3
             self._draw = lambda path, s: r3.save_png(path, s["x"], s["kind"], s["p"], s["active"], s["t"],
                                                      is_dam=s["is_dam"])
         elif render:
@@ -166,10 +165,10 @@ class Runner:
             lo, hi = case.tank_box()
             l0 = case.domain.l0
             m = (case.domain.wall_layers + case.domain.dummy_layers + 1) * l0
-            self.renderer = Renderer((lo[0] - m, lo[1] - m), (hi[0] + m, hi[1] + m), case.output.pressure_min,
-                                     case.output.pressure_max, 0.6 * l0, self.solver.n, case.output.image_width)
-            self._draw = lambda path, s: self.renderer.save_png(path, s["x"], s["kind"], s["is_dam"], s["p"],
-                                                                s["active"], s["t"])
+            r2 = Renderer((lo[0] - m, lo[1] - m), (hi[0] + m, hi[1] + m), case.output.pressure_min,
+                          case.output.pressure_max, 0.6 * l0, self.solver.n, case.output.image_width)
+            self._draw = lambda path, s: r2.save_png(path, s["x"], s["kind"], s["is_dam"], s["p"], s["active"],
+                                                     s["t"])
         self.probes = list(case.probes)
         self.rec_t, self.rec_pp, self.rec_pd, self.rec_nd, self.rec_fx = [], [], [], [], []
         self.stats_rows, self.cg_iters = [], []
@@ -192,7 +191,7 @@ class Runner:
                     wall=self.wall_before + (time.perf_counter() - self.t_start),
                     loop_steps=self.loop_steps_before + (s.steps - self.steps_at_start),
                     loop_time=self.loop_time_before + (time.perf_counter() - self.t_loop),
-                    render=self.renderer is not None, checkpoint_every=self.checkpoint_every or 0.0)
+                    render=self._draw is not None, checkpoint_every=self.checkpoint_every or 0.0)
         n_pr = max(1, len(self.probes))
         atomic_savez(self.out / CHECKPOINT, meta=np.array(json.dumps(meta)),
                      x=s.x.to_numpy(), v=s.v.to_numpy(), p=s.p.to_numpy(), active=s.active.to_numpy(),
@@ -242,7 +241,7 @@ class Runner:
         name = f"{self.frame:06d}"
         atomic_savez(self.out / "snapshots" / f"{name}.npz", t=snap["t"], x=snap["x"], v=snap["v"], p=snap["p"],
                      kind=snap["kind"], active=snap["active"], is_dam=snap["is_dam"])
-        if self.renderer is not None:
+        if self._draw is not None:
             tmp = self.out / "frames" / f"{name}.tmp.png"
             self._draw(tmp, snap)
             os.replace(tmp, self.out / "frames" / f"{name}.png")

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import taichi as ti
 
-from .case import Case, CaseError
+from .case import F32_MIN_TOL, Case, CaseError
 from .dam import DamMotion
 from .geometry import Particles, build_particles
 from .grid import NeighbourGrid, default_capacity
@@ -65,7 +65,7 @@ class MPSSolver:
         # every CPU (SSOR sweeps are sequential and beat parallel Jacobi), in parallel elsewhere.
         self.serial = (on_cpu and N < SERIAL_LIMIT) if serial is None else bool(serial)
         self.serial_cg = on_cpu if serial is None else bool(serial)
-        if case.solver.precision == "f32" and case.solver.cg_tol < 1e-6:
+        if case.solver.precision == "f32" and case.solver.cg_tol < F32_MIN_TOL:
             raise CaseError(f"solver.cg_tol = {case.solver.cg_tol} with solver.precision = 'f32': "
                             f"expected >= 1e-6 (f32 cannot reach a smaller relative residual)")
         nu_tot = fl.nu + m.artificial_viscosity

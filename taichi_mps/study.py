@@ -21,10 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .case import F32_MIN_TOL
+
 L0S = (0.008, 0.004, 0.002, 0.001)
 TOLS = (1e-4, 1e-6, 1e-8)
 PRECISIONS = ("f64", "f32")
-F32_MIN_TOL = 1e-6           # f32 cannot reach a smaller relative residual (the solver refuses it)
 HYDRO_END = 0.3              # [s] the still tank's duration in the study (the PPE sets the hydrostatic field at once)
 NOISE_WINDOW = 0.2           # [s] mean and noise of the floor pressure over the run's last 0.2 s
 SCENES = {"dam_break": "dam_break_2d.toml", "hydrostatic": "hydrostatic_2d.toml"}
