@@ -129,6 +129,9 @@ class Model:
     artificial_viscosity: float = _opt(0.0, lo=0.0,
                                        doc="extra kinematic viscosity added to nu in the predictor [m^2/s]; "
                                            "damps particle-scale velocity modes")
+    artificial_viscosity_walls: bool = _opt(True, doc="the artificial viscosity also acts between fluid and wall "
+                                                      "particles (a no-slip shear stress); false = fluid pairs only, "
+                                                      "so it damps the fluid's own modes without adding wall friction")
     shifting: float = _opt(0.0, lo=0.0, hi=1.0,
                            doc="particle-shifting coefficient (0 = off): dr = -shifting * l0^2 * grad(n)/n0 at r*")
 

@@ -97,6 +97,9 @@ class MPSSolver:
         self.c_gradp = gradient_constant(D, m.gradient_weight, self.re_grad / d.l0) / d.l0 \
             if self.grad_sqrt else self.c_grad
         self.rho, self.nu = fl.rho, fl.nu + m.artificial_viscosity
+        # artificial viscosity on fluid pairs only: nu_phys against every neighbour, av against fluid ones
+        self.av_fluid_only = m.artificial_viscosity > 0 and not m.artificial_viscosity_walls
+        self.nu_phys, self.nu_art = fl.nu, m.artificial_viscosity
         self.gamma = m.gamma
         self.gravity = fl.gravity
         self.density_compression_only = m.density_source == "compression"
@@ -246,8 +249,12 @@ class MPSSolver:
     # ---- per-pair terms
     @ti.func
     def _pair_visc(self, i, j, rij, r):
-        """Laplacian of u, eq. (5): 2D/(n0 lambda0) (u_j - u_i) W(r_ij)."""
-        return (self.v[j] - self.v[i]) * w_ti(r, self.re_lap)
+        """Laplacian of u, eq. (5): 2D/(n0 lambda0) (u_j - u_i) W(r_ij). With the artificial viscosity
+        on fluid pairs only, the pair's term already carries its viscosity: (nu + nu_art [j fluid])."""
+        res = (self.v[j] - self.v[i]) * w_ti(r, self.re_lap)
+        if ti.static(self.av_fluid_only):
+            res *= ti.cast(self.nu_phys + (self.nu_art if self.kind[j] == FLUID else 0.0), self.real)
+        return res
 
     @ti.func
     def _pair_f(self, i, j, rij, r):
@@ -304,7 +311,10 @@ class MPSSolver:
                 if self.kind[i] == FLUID:
                     lap = self.c_lap * self.nsum(i, self.re_lap, ti.Vector.zero(self.real, self.dim),
                                                  self._pair_visc)
-                    self.vstar[i] = self.v[i] + dt * (self.nu * lap + g)
+                    if ti.static(self.av_fluid_only):
+                        self.vstar[i] = self.v[i] + dt * (lap + g)
+                    else:
+                        self.vstar[i] = self.v[i] + dt * (self.nu * lap + g)
                     if not all(ti.math.isinf(self.vstar[i]) == 0) or not all(ti.math.isnan(self.vstar[i]) == 0):
                         self._flag_nan(i, 1)
                 else:

@@ -195,3 +195,37 @@ def test_density_source_options_on_an_expanded_block(source):
         np.testing.assert_allclose(b[near], 0.0, atol=1e-6)
     else:
         np.testing.assert_allclose(b[deep | near], expect[deep | near], rtol=1e-9)
+
+
+@pytest.mark.parametrize("walls", [False, True])
+def test_predictor_viscosity_against_a_brute_force_sum(walls):
+    """eq. (5) in the predictor, u* = u + dt (2D/(n0 lambda0) sum_j nu_ij (u_j - u_i) W(r_ij) + g), by
+    brute force over all pairs within re_lap; nu_ij = nu + nu_art for fluid j, nu + nu_art [walls]
+    for wall j (model.artificial_viscosity_walls). A random velocity field on a block at the floor,
+    so fluid-wall pairs are in the sum. Exact up to round-off."""
+    from helpers import block_case
+    from taichi_mps.operators import weight
+    s = MPSSolver(block_case((0.0, 0.0), (0.1, 0.06), l0=0.01, model__artificial_viscosity=3e-3,
+                             model__artificial_viscosity_walls=walls, fluid__nu=1e-3, fluid__gravity=0.0))
+    rng = np.random.default_rng(3)
+    kind = s.parts.kind
+    v = np.zeros((s.n, 2))
+    v[kind == 0] = rng.normal(size=((kind == 0).sum(), 2))
+    s.v.from_numpy(v)
+    x = s.x.to_numpy()
+    s.grid.build(s.x, s.active, s.kind)
+    dt = 1e-4
+    s._predict(dt, 0.0, 0.0)
+    got = s.vstar.to_numpy()[kind == 0]
+    want = []
+    for i in np.nonzero(kind == 0)[0]:
+        r = np.linalg.norm(x - x[i], axis=1)
+        near = (r > 0) & (r < s.re_lap)
+        nu = 1e-3 + 3e-3 * ((kind[near] == 0) | walls)
+        lap = s.c_lap * ((v[near] - v[i]) * (nu * weight(r[near], s.re_lap))[:, None]).sum(axis=0)
+        want.append(v[i] + dt * lap)
+    # wall pairs are in the sums (fluid particles within re_lap of a wall particle), so the two
+    # settings give different sums
+    xf, xw = x[kind == 0], x[kind == 1]
+    assert (np.linalg.norm(xf[:, None] - xw[None], axis=2) < s.re_lap).any()
+    np.testing.assert_allclose(got, np.array(want), rtol=1e-11, atol=1e-13)
