@@ -99,7 +99,7 @@ class Time:
 @dataclass(frozen=True)
 class Model:
     re_n: float = _opt(2.1, lo=1.0, hi=4.0, doc="radius of number density, gradient, divergence, F [l0]")
-    re_lap: float = _opt(3.1, lo=1.0, hi=4.0, doc="radius of the Laplacian (viscosity, PPE) [l0]")
+    re_lap: float = _opt(2.1, lo=1.0, hi=4.0, doc="radius of the Laplacian (viscosity, PPE) [l0]")
     gamma: float = _opt(0.01, lo=0.0, hi=1.0, doc="mixed-source weight of the density term (eq. 7)")
     wall_gamma: float = _opt(0.0, lo=-1.0, hi=1.0,
                              doc="gamma of wall-particle rows (negative = same as gamma); 0 drops the "
@@ -126,10 +126,10 @@ class Model:
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
     collision_distance: float = _opt(0.5, lo=0.0, hi=1.0, doc="collision distance [l0]")
     restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")
-    artificial_viscosity: float = _opt(0.0, lo=0.0,
+    artificial_viscosity: float = _opt(2e-5, lo=0.0,
                                        doc="extra kinematic viscosity added to nu in the predictor [m^2/s]; "
                                            "damps particle-scale velocity modes")
-    artificial_viscosity_walls: bool = _opt(True, doc="the artificial viscosity also acts between fluid and wall "
+    artificial_viscosity_walls: bool = _opt(False, doc="the artificial viscosity also acts between fluid and wall "
                                                       "particles (a no-slip shear stress); false = fluid pairs only, "
                                                       "so it damps the fluid's own modes without adding wall friction")
     shifting: float = _opt(0.0, lo=0.0, hi=1.0,

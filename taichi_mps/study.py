@@ -418,9 +418,6 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
 # (name, case file, overrides, what it probes); every run is `taichi-mps run --no-frames`
 _G4 = ["domain.l0=0.004", "time.end_time=1.0"]
 _G2 = ["domain.l0=0.002", "time.end_time=0.5"]
-# the pair of measures that keeps the 10 s still tank still (README, 'the still tank does not stay
-# still for ever'); not the default yet
-_REST_DAMPED = ["model.re_lap=2.1", "model.artificial_viscosity=2e-5"]
 STABILITY_CASES = (
     [(f"courant_{c:g}", "gradual_dam_2d.toml", _G4 + [f"time.courant_target={c:g}", "time.dt=0.002"],
       f"adaptive dt at Courant {c:g} (dt capped at 2e-3 s only)") for c in (0.05, 0.1, 0.2, 0.5, 1.0)]
@@ -443,12 +440,8 @@ STABILITY_CASES = (
         "instantaneous break of the 0.38 m column with the box closed at the wall top: run-up leaves")]
     + [("rest_10s", "hydrostatic_2d.toml", ["domain.l0=0.008", "time.end_time=10.0"],
         "10 s of hydrostatic rest: pressure drift and noise")]
-    + [("rest_10s_damped", "hydrostatic_2d.toml", ["domain.l0=0.008", "time.end_time=10.0"] + _REST_DAMPED,
-        "the same with model.re_lap = 2.1 and model.artificial_viscosity = 2e-5 m^2/s (README)")]
     + [("rest_10s_l0.004", "hydrostatic_2d.toml", ["domain.l0=0.004", "time.end_time=10.0"],
         "10 s of hydrostatic rest at l0 = 0.004")]
-    + [("rest_10s_l0.004_damped", "hydrostatic_2d.toml", ["domain.l0=0.004", "time.end_time=10.0"] + _REST_DAMPED,
-        "the same with model.re_lap = 2.1 and model.artificial_viscosity = 2e-5 m^2/s")]
     + [("precision_f32", "gradual_dam_2d.toml", _G4 + ["solver.precision=f32", "solver.cg_tol=1e-6"], "f32"),
        ("precision_f64", "gradual_dam_2d.toml", _G4 + ["solver.precision=f64"], "f64")]
 )

@@ -75,15 +75,14 @@ def test_still_tank_stays_still(still_tank):
     assert o["umax"] < 0.05
 
 
-def test_still_tank_with_re_lap_2_1_and_artificial_viscosity_stays_still_for_3_s():
-    """The remedy for the slow free-surface mode (README, 'the still tank does not stay still for
-    ever'): with the defaults this tank (l0 = 0.008) moves at 0.12 m/s by 2.5 s and 0.19 m/s by 3 s;
-    with re_lap = 2.1 l0 and 2e-5 m^2/s of artificial viscosity it was measured at 0.002-0.005 m/s
-    up to 10 s. Bars: largest speed over the last 0.5 s below 0.02 m/s (four times the measured
-    largest, well under the 0.05 m/s still-tank bar), floor pressure within 1 % of rho g H (measured
-    -0.3 %)."""
-    s = MPSSolver(case_file("hydrostatic_2d", **{"domain.l0": 0.008, "model.re_lap": 2.1,
-                                                 "model.artificial_viscosity": 2e-5}))
+def test_still_tank_stays_still_for_3_s():
+    """The slow free-surface mode (README, 'the still tank does not stay still for ever'): with the
+    former defaults (re_lap = 3.1 l0, no artificial viscosity) this tank (l0 = 0.008) moves at
+    0.12 m/s by 2.5 s and 0.19 m/s by 3 s; with the defaults (re_lap = 2.1 l0, 2e-5 m^2/s of
+    artificial viscosity on fluid pairs) it was measured at 0.002-0.005 m/s up to 10 s. Bars:
+    largest speed over the last 0.5 s below 0.02 m/s (four times the measured largest, well under
+    the 0.05 m/s still-tank bar), floor pressure within 1 % of rho g H (measured -0.3 %)."""
+    s = MPSSolver(case_file("hydrostatic_2d", **{"domain.l0": 0.008}))
     umax, ps = 0.0, []
     while s.t < 3.0 - 1e-9:
         o = s.step()

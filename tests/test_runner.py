@@ -108,7 +108,7 @@ def test_adaptive_dt_follows_the_courant_target(tmp_path):
     # target (u_max changes little within one step of a dam break); dt falls below dt0 as the flow speeds up
     case = case_file("dam_break_2d", **{"domain.l0": 0.01, "time.adaptive": True, "time.courant_target": 0.02,
                                          "time.dt": 2e-4})
-    s = run_case(case, tmp_path / "r", end_time=0.15, render=False, log=lambda *a: None)
+    s = run_case(case, tmp_path / "r", end_time=0.2, render=False, log=lambda *a: None)
     assert s["status"] == "completed"
     with open(tmp_path / "r" / "stats.csv") as f:
         rows = list(csv.DictReader(f))
