@@ -734,8 +734,8 @@ class MPSSolver:
 
     def adapt_dt(self, o):
         """After a step (its measures o): with time.adaptive, dt = min(time.dt, courant_target l0 / u_max,
-        0.5 l0^2 / (2 D nu), 0.25 sqrt(l0 / g)), stopping below dt_min; otherwise stop when the
-        Courant number passes courant_max."""
+        0.5 l0^2 / (2 D nu), 0.25 sqrt(l0 / g)), stopping below dt_min or when a step's Courant number
+        passes courant_stop x courant_target; otherwise stop when the Courant number passes courant_max."""
         tm = self.case.time
         n_fl = self.n_fluid
         if self.nd_mean0 is None:
@@ -760,6 +760,15 @@ class MPSSolver:
                     f"adaptive dt would fall to {dt_new:.3g} s, below time.dt_min = {tm.dt_min} at "
                     f"t = {o['t']:.5f} s (step {self.steps}, u_max = {o['umax']:.3g} m/s): the flow is blowing up; "
                     f"lower time.dt (the cap of the adaptive dt) or time.courant_target")
+            # the dt follows the previous step's u_max, so a step's Courant number stays near the
+            # target (measured up to 1.9 x in the committed runs); far past it, the flow has
+            # outrun the dt within a step and would blow up to NaN before dt reaches dt_min
+            if o["courant"] > tm.courant_stop * tm.courant_target:
+                raise SimulationError(
+                    f"Courant number {o['courant']:.3g} at t = {o['t']:.5f} s (step {self.steps}, u_max = "
+                    f"{o['umax']:.3g} m/s) is more than time.courant_stop = {tm.courant_stop:g} times "
+                    f"time.courant_target = {tm.courant_target:g}: the flow outran the adaptive dt and is blowing "
+                    f"up; lower time.dt (the cap of the adaptive dt) or time.courant_target")
             self.dt = dt_new
         elif o["courant"] > tm.courant_max:
             raise SimulationError(
