@@ -419,8 +419,10 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
 _G4 = ["domain.l0=0.004", "time.end_time=1.0"]
 _G2 = ["domain.l0=0.002", "time.end_time=0.5"]
 STABILITY_CASES = (
-    [(f"courant_{c:g}", "gradual_dam_2d.toml", _G4 + [f"time.courant_target={c:g}", "time.dt=0.002"],
-      f"adaptive dt at Courant {c:g} (dt capped at 2e-3 s only)") for c in (0.05, 0.1, 0.2, 0.5, 1.0)]
+    [(f"courant_{c:g}", "gradual_dam_2d.toml", _G4 + [f"time.courant_target={c:g}", "time.dt=0.001"],
+      f"adaptive dt at Courant {c:g} (dt capped at 1e-3 s, ten times the default)") for c in (0.05, 0.1, 0.2, 0.5, 1.0)]
+    + [("dt_cap_2e-3", "gradual_dam_2d.toml", _G4 + ["time.dt=0.002"],
+        "adaptive dt at Courant 0.1 with its cap at 2e-3 s: above the limit of the water at rest (README)")]
     + [("fixed_dt_courant_limit", "gradual_dam_2d.toml", _G4 + ["time.adaptive=false", "time.dt=2e-4"],
         "fixed dt 2e-4 s, no adaptation: the Courant limit (0.2) must stop it")]
     + [(f"T_{T:g}", "gradual_dam_2d.toml", _G4 + [f"dam.T={T:g}"], f"dam withdrawn over T = {T:g} s")

@@ -104,20 +104,19 @@ def test_filters():
 
 
 def test_adaptive_run_stops_when_a_step_outruns_the_courant_target():
-    # the measures of a step whose Courant number is past courant_stop x courant_target (3 x 0.1):
-    # stopped with the message naming both keys, before dt is touched; at 2.9 x it goes on, with
+    # the measures of a step whose Courant number is past courant_stop x courant_target (10 x 0.1):
+    # stopped with the message naming both keys, before dt is touched; at 9.9 x it goes on, with
     # dt = courant_target l0 / u_max
     s = MPSSolver(case_file("dam_break_2d", **{"domain.l0": 0.02, "time.adaptive": True}))
     o = dict(t=0.01, nd_mean=1.0, n_escaped=0, p_abs_max=1e3, umax=0.0, courant=0.0)
     s.adapt_dt(o)
     dt0 = s.dt
-    u = 0.31 * 0.02 / dt0                              # Courant 0.31 of the step just taken
-    with pytest.raises(SimulationError, match=r"Courant number 0\.31 .*time\.courant_stop = 3 times "
+    with pytest.raises(SimulationError, match=r"Courant number 1\.01 .*time\.courant_stop = 10 times "
                                               r"time\.courant_target = 0\.1: the flow outran"):
-        s.adapt_dt(dict(o, umax=u, courant=0.31))
+        s.adapt_dt(dict(o, umax=1.01 * 0.02 / dt0, courant=1.01))
     assert s.dt == dt0
-    s.adapt_dt(dict(o, umax=0.29 * 0.02 / dt0, courant=0.29))
-    assert s.dt == pytest.approx(0.1 * 0.02 / (0.29 * 0.02 / dt0))
+    s.adapt_dt(dict(o, umax=0.99 * 0.02 / dt0, courant=0.99))
+    assert s.dt == pytest.approx(0.1 * 0.02 / (0.99 * 0.02 / dt0))
 
 
 def test_adaptive_dt_follows_the_courant_target(tmp_path):
