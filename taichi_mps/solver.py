@@ -144,7 +144,9 @@ class MPSSolver:
         self.box_lo = np.array(lo) - (d.escape_margin * d.l0 + nl * d.l0)
         self.box_hi = np.array(hi) + (d.escape_margin * d.l0 + nl * d.l0)
         self.box_hi[1] = d.ceiling * hi[1]        # open top: splashes above the walls fall back in
-        cutoff_l0 = max(m.re_n, m.re_lap) + case.solver.skin
+        # every radius a pair sum uses (the 'sqrt' gradient's re_grad included), plus the skin: a list
+        # reused while no particle has moved half the skin still holds every pair within those radii
+        cutoff_l0 = max(m.re_n, m.re_lap, m.re_grad if m.gradient_weight == "sqrt" else 0.0) + case.solver.skin
         self.half_skin = 0.5 * case.solver.skin * d.l0
         self.list_valid = False       # the neighbour list may be reused (see step)
         self.nd_mean0 = None          # mean n*/n0 of the fluid at the first step (volume check)

@@ -135,3 +135,18 @@ def test_pcg_zero_rhs_gives_zero():
         solver.x.fill(5.0)
         it, res, ok = solver.solve()
         assert ok and it == 0 and np.all(solver.x.to_numpy() == 0.0)
+
+
+@pytest.mark.parametrize("model", [{}, {"model__re_lap": 3.1}, {"model__re_grad": 2.6},
+                                   {"model__gradient_weight": "paper"}])
+def test_reused_neighbour_list_holds_every_pair_the_sums_use(model):
+    """The list holds the pairs within the grid's cutoff at its build and is reused while no
+    particle has moved half the skin, so a pair may have come closer by the whole skin since:
+    cutoff - skin must cover every radius a pair sum uses (re_n, re_lap and the 'sqrt' gradient's
+    re_grad). With re_lap = 2.1 < re_grad = 2.3, a cutoff from re_n and re_lap alone would miss
+    pairs at 2.1-2.3 l0, among them the sqrt(5) l0 pairs that hold the surface row."""
+    from helpers import block_case
+    from taichi_mps.solver import MPSSolver
+    s = MPSSolver(block_case((0.0, 0.0), (0.05, 0.05), l0=0.01, **model))
+    radii = [s.re_n, s.re_lap] + ([s.re_grad] if s.grad_sqrt else [])
+    assert s.grid.cutoff - 2 * s.half_skin >= max(radii) - 1e-12
