@@ -94,7 +94,7 @@ class Time:
     courant_target: float = _opt(0.1, lo=0.0, lo_open=True, hi=1.0,
                                  doc="Courant number the adaptive dt aims at")
     dt_min: float = _opt(1e-6, lo=0.0, lo_open=True, doc="smallest dt when adaptive; below it the run stops [s]")
-    courant_stop: float = _opt(10.0, lo=1.0, lo_open=True,
+    courant_stop: float = _opt(5.0, lo=1.0, lo_open=True,
                                doc="an adaptive run stops when a step's Courant number passes this many times "
                                    "courant_target: the flow outran the dt (blowing up)")
 

@@ -104,8 +104,8 @@ def test_filters():
 
 
 def test_adaptive_run_stops_when_a_step_outruns_the_courant_target():
-    # the measures of a step whose Courant number is past courant_stop x courant_target (10 x 0.1):
-    # stopped with the message naming both keys, before dt is touched; at 9.9 x it goes on, with
+    # the measures of a step whose Courant number is past courant_stop x courant_target (5 x 0.1):
+    # stopped with the message naming both keys, before dt is touched; at 4.9 x it goes on, with
     # dt = courant_target l0 / u_max
     s = MPSSolver(case_file("dam_break_2d", **{"domain.l0": 0.02, "time.adaptive": True}))
     o = dict(t=0.01, nd_mean=1.0, n_escaped=0, p_abs_max=1e3, umax=0.0, courant=0.0)
@@ -113,10 +113,10 @@ def test_adaptive_run_stops_when_a_step_outruns_the_courant_target():
     dt0 = s.dt
     with pytest.raises(SimulationError, match=r"Courant number 1\.01 .*time\.courant_stop = 10 times "
                                               r"time\.courant_target = 0\.1: the flow outran"):
-        s.adapt_dt(dict(o, umax=1.01 * 0.02 / dt0, courant=1.01))
+        s.adapt_dt(dict(o, umax=0.51 * 0.02 / dt0, courant=0.51))
     assert s.dt == dt0
-    s.adapt_dt(dict(o, umax=0.99 * 0.02 / dt0, courant=0.99))
-    assert s.dt == pytest.approx(0.1 * 0.02 / (0.99 * 0.02 / dt0))
+    s.adapt_dt(dict(o, umax=0.49 * 0.02 / dt0, courant=0.49))
+    assert s.dt == pytest.approx(0.1 * 0.02 / (0.49 * 0.02 / dt0))
 
 
 def test_adaptive_dt_follows_the_courant_target(tmp_path):
