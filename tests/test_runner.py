@@ -111,7 +111,7 @@ def test_adaptive_run_stops_when_a_step_outruns_the_courant_target():
     o = dict(t=0.01, nd_mean=1.0, n_escaped=0, p_abs_max=1e3, umax=0.0, courant=0.0)
     s.adapt_dt(o)
     dt0 = s.dt
-    with pytest.raises(SimulationError, match=r"Courant number 1\.01 .*time\.courant_stop = 10 times "
+    with pytest.raises(SimulationError, match=r"Courant number 0\.51 .*time\.courant_stop = 5 times "
                                               r"time\.courant_target = 0\.1: the flow outran"):
         s.adapt_dt(dict(o, umax=0.51 * 0.02 / dt0, courant=0.51))
     assert s.dt == dt0
