@@ -93,7 +93,8 @@ class MPSSolver:
         self.c_lap = 2.0 * D / (self.n0_lap * self.lam0)
         self.c_grad = D / self.n0
         self.grad_sqrt = m.gradient_weight == "sqrt"
-        self.re_grad = m.re_grad * d.l0 if self.grad_sqrt else self.re_n
+        re_grad_l0 = m.re_grad if self.grad_sqrt else m.re_n        # the gradient's radius [l0]
+        self.re_grad = re_grad_l0 * d.l0
         self.c_gradp = gradient_constant(D, m.gradient_weight, self.re_grad / d.l0) / d.l0 \
             if self.grad_sqrt else self.c_grad
         self.rho, self.nu = fl.rho, fl.nu + m.artificial_viscosity
@@ -146,7 +147,7 @@ class MPSSolver:
         self.box_hi[1] = d.ceiling * hi[1]        # open top: splashes above the walls fall back in
         # every radius a pair sum uses (the 'sqrt' gradient's re_grad included), plus the skin: a list
         # reused while no particle has moved half the skin still holds every pair within those radii
-        cutoff_l0 = max(m.re_n, m.re_lap, m.re_grad if m.gradient_weight == "sqrt" else 0.0) + case.solver.skin
+        cutoff_l0 = max(m.re_n, m.re_lap, re_grad_l0) + case.solver.skin
         self.half_skin = 0.5 * case.solver.skin * d.l0
         self.list_valid = False       # the neighbour list may be reused (see step)
         self.nd_mean0 = None          # mean n*/n0 of the fluid at the first step (volume check)
