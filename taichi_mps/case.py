@@ -112,6 +112,11 @@ class Model:
                                    "max(n* - n0, 0) (a deficit near a free surface is no expansion), "
                                    "'interior' n* - n0 where no neighbour within re_n is on the surface, "
                                    "max(n* - n0, 0) next to it")
+    wall_unknowns: str = _opt("fluid", choices=("fluid", "bulk"),
+                              doc="which wall particles get a pressure unknown (if not on the surface): "
+                                  "'fluid' = a fluid neighbour within max(re_n, re_lap) (SPEC); 'bulk' = a "
+                                  "fluid neighbour there that is not on the free surface, so spray or a "
+                                  "film of surface particles alone leaves the wall at P = 0")
     surface_n_low: float = _opt(0.8, lo=0.0, hi=1.0, doc="surface if n* < this * n0")
     surface_n_high: float = _opt(0.97, lo=0.0, hi=1.0, doc="surface if n* < this * n0 and |F| > alpha")
     surface_count: float = _opt(0.0, lo=0.0, hi=1.0,

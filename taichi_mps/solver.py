@@ -106,6 +106,7 @@ class MPSSolver:
         self.density_compression_only = m.density_source == "compression"
         self.density_interior = m.density_source == "interior"
         self.wall_gamma = m.gamma if m.wall_gamma < 0 else m.wall_gamma
+        self.wall_bulk = m.wall_unknowns == "bulk"
         self.n_low = m.surface_n_low * self.n0
         self.n_high = m.surface_n_high * self.n0
         self.alpha = m.surface_alpha
@@ -380,6 +381,13 @@ class MPSSolver:
                 elif self.kind[i] == WALL:
                     if self.fluid_near[i] > 0:
                         unk = 1
+                        if ti.static(self.wall_bulk):     # only fluid off the free surface counts
+                            unk = 0
+                            for k in range(self.grid.count[i]):
+                                j = self.grid.nbr[i, k]
+                                if self.kind[j] == FLUID and self.active[j] and self.surf[j] == 0:
+                                    if (self.x[j] - self.x[i]).norm() < self.re_pass:
+                                        unk = 1
             self.row_of[i] = unk
         ti.loop_config(serialize=True)
         for _ in range(1):

@@ -229,3 +229,43 @@ def test_predictor_viscosity_against_a_brute_force_sum(walls):
     xf, xw = x[kind == 0], x[kind == 1]
     assert (np.linalg.norm(xf[:, None] - xw[None], axis=2) < s.re_lap).any()
     np.testing.assert_allclose(got, np.array(want), rtol=1e-11, atol=1e-13)
+
+
+@pytest.mark.parametrize("rule", ["fluid", "bulk"])
+def test_wall_unknowns_against_a_brute_force_rule(rule):
+    """Which particles get a PPE row (SPEC §3.5): fluid off the surface, and wall particles off the
+    surface with a fluid neighbour within max(re_n, re_lap) ('fluid') or with one that is itself
+    off the surface ('bulk'). A block at the floor and one drop of spray next to the right wall:
+    the drop makes wall rows under 'fluid' only. Exact: the same sets by brute force."""
+    s = MPSSolver(block_case((0.0, 0.0), (0.1, 0.06), l0=0.01, model__wall_unknowns=rule))
+    x = s.x.to_numpy()
+    kind = s.parts.kind
+    drop = np.nonzero(kind == 0)[0][-1]
+    x[drop] = (0.4 - 0.3 * s.l0, 0.2)         # 0.8 l0 from the first wall layer, as spray hits it
+    s.x.from_numpy(x)
+    s.grid.build(s.x, s.active, s.kind)
+    s.vstar.copy_from(s.v)
+    s._density_surface()
+    s._assemble(1e-4)
+    m = s.pcg.nrows[None]
+    got = set(s.part_of.to_numpy()[:m].tolist())
+    surf = s.surf.to_numpy().astype(bool)
+    assert surf[drop]
+    re = max(s.re_n, s.re_lap)
+    want = set()
+    for i in range(s.n):
+        if surf[i] or kind[i] == 2:
+            continue
+        if kind[i] == 0:
+            want.add(i)
+            continue
+        r = np.linalg.norm(x - x[i], axis=1)
+        fl = (kind == 0) & (r > 0) & (r < re)
+        if rule == "bulk":
+            fl &= ~surf
+        if fl.any():
+            want.add(i)
+    assert got == want
+    at_drop = {i for i in got if kind[i] == 1 and np.linalg.norm(x[i] - x[drop]) < re}
+    assert bool(at_drop) == (rule == "fluid")
+    assert any(kind[i] == 1 and x[i][1] < 0 for i in got)           # the floor under the block, both
