@@ -146,7 +146,8 @@ class Model:
 
 @dataclass(frozen=True)
 class Solver:
-    cg_tol: float = _opt(1e-8, lo=0.0, lo_open=True, hi=1.0, doc="relative residual tolerance of the PCG")
+    cg_tol: float = _opt(1e-10, lo=0.0, lo_open=True, hi=1.0,
+                         doc="relative residual tolerance of the PCG (1e-10: README, equivalence)")
     cg_max_iter: int = _opt(2000, lo=1, doc="iteration cap of the PCG")
     precision: str = _opt("f64", choices=("f64", "f32"), doc="floating-point precision")
     skin: float = _opt(0.5, lo=0.0, hi=2.0, doc="neighbour-list skin beyond the largest radius [l0]")

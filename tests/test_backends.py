@@ -104,7 +104,7 @@ def test_a_backend_that_cannot_start_is_an_error_naming_it(arch, tmp_path):
 
 def test_without_f64_the_case_runs_in_f32_and_the_log_says_why(monkeypatch):
     case = case_file("dam_break_2d")
-    assert case.solver.precision == "f64" and case.solver.cg_tol == 1e-8
+    assert case.solver.precision == "f64" and case.solver.cg_tol == 1e-10
     lines = []
     monkeypatch.setattr(backend, "_state", dict(backend._state, precision="f64", note=None))
     assert fit_case(case, log=lines.append) is case and lines == []
@@ -114,4 +114,4 @@ def test_without_f64_the_case_runs_in_f32_and_the_log_says_why(monkeypatch):
     assert got.solver.precision == "f32" and got.solver.cg_tol == 1e-6
     assert got.solver.preconditioner == case.solver.preconditioner and got.domain == case.domain
     assert len(lines) == 1 and lines[0].startswith("precision: f32, not the case's f64: the opengl backend")
-    assert "cg_tol raised from 1e-08 to 1e-06" in lines[0]
+    assert "cg_tol raised from 1e-10 to 1e-06" in lines[0]
