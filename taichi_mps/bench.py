@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import F32_MIN_TOL
+from .case import F32_MIN_TOL, Solver
 
 # the suite: (name, case file under the cases directory, overrides, warm-up steps, measured steps)
 SUITE = [
     ("gradual_2d_l0.002", "gradual_dam_2d.toml", [], 100, 400),
     ("gradual_2d_l0.001", "gradual_dam_2d.toml", ["domain.l0=0.001"], 50, 200),
     # the 3D case file's own settings are the quick-look ones (f32, tol 1e-4): here f64 at the 2D default tol
-    ("gradual_3d_l0.004", "gradual_dam_3d.toml", ["solver.cg_tol=1e-8"], 5, 20),
+    ("gradual_3d_l0.004", "gradual_dam_3d.toml", [f"solver.cg_tol={Solver().cg_tol:g}"], 5, 20),
 ]
 
 
