@@ -306,17 +306,30 @@ if __name__ == "__main__":        # one configuration: python -m taichi_mps.stud
 
 # ---------------------------------------------------------------------------------- equivalence
 EQUIV_END = 0.6          # [s] the gradual dam break (T = 0.2 s) past its first P1 impact
-EQUIV_REFERENCE = ("f64", 1e-10, ())
-# the settings to compare; one with the reference's settings whose rows are re-sorted every
+# (precision, CG tol, extra --set overrides, threads); the reference is f64 at tol 1e-10 on 1 thread
+EQUIV_REFERENCE = ("f64", 1e-10, (), 1)
+# the settings to compare: the defaults as the bench runs them (2 threads); the former default
+# tolerance and two looser ones; one with the reference's settings whose rows are re-sorted every
 # 11 steps instead of 10: only the round-off differs, so it shows how far round-off alone moves
 # each measure of this flow; and one a hundred times tighter than the reference, which shows
 # whether the reference itself has converged in the tolerance
-EQUIV_CANDIDATES = (("f64", 1e-8, ()), ("f64", 1e-6, ()), ("f32", 1e-6, ()),
-                    ("f64", 1e-10, ("solver.reorder_every=11",)), ("f64", 1e-12, ()))
+EQUIV_CANDIDATES = (("defaults", None, (), 2), ("f64", 1e-8, (), 1), ("f64", 1e-6, (), 1), ("f32", 1e-6, (), 1),
+                    ("f64", 1e-10, ("solver.reorder_every=11",), 1), ("f64", 1e-12, (), 1))
 
 
-def _equiv_name(prec, tol, extra=()):
-    return f"{prec}_tol={tol:g}" + "".join(f",{e}" for e in extra)
+def _equiv_name(prec, tol, extra=(), threads=1):
+    base = "defaults" if tol is None else f"{prec}_tol={tol:g}"
+    return base + "".join(f",{e}" for e in extra) + (f",threads={threads}" if threads != 1 else "")
+
+
+def _equiv_label(prec, tol, extra=(), threads=1):
+    """(precision, CG tol) columns of the table; the defaults as the case file gives them."""
+    if tol is None:
+        from .case import Solver
+        d = Solver()
+        prec, tol = f"{d.precision} (defaults)", d.cg_tol
+    notes = list(extra) + ([f"{threads} threads"] if threads != 1 else [])
+    return prec, tol, " ".join(notes)
 
 
 def gradual_measures(run_dir):
@@ -353,20 +366,21 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
     runs_dir.mkdir(parents=True, exist_ok=True)
     case = str((Path(cases_dir) / "gradual_dam_2d.toml").resolve())
     specs = []
-    for prec, tol, extra in (EQUIV_REFERENCE,) + EQUIV_CANDIDATES:
-        name = _equiv_name(prec, tol, extra)
+    for prec, tol, extra, threads in (EQUIV_REFERENCE,) + EQUIV_CANDIDATES:
+        name = _equiv_name(prec, tol, extra, threads)
+        sets = [] if tol is None else [f"solver.precision={prec}", f"solver.cg_tol={tol:g}"]
         if not is_finished(runs_dir / name):
-            specs.append(dict(name=name, values={}, dir=str(runs_dir / name), case=case, threads=1, arch="cpu",
-                              end_time=EQUIV_END, no_frames=True,
-                              sets=[f"solver.precision={prec}", f"solver.cg_tol={tol:g}"] + list(extra)))
+            specs.append(dict(name=name, values={}, dir=str(runs_dir / name), case=case, threads=threads, arch="cpu",
+                              end_time=EQUIV_END, no_frames=True, sets=sets + list(extra)))
     log(f"equivalence: {len(specs)} runs to do")
     with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
         for r in ex.map(run_one, specs):
             log(f"  {r['name']}: {r['status']}" + (f" ({r.get('error')})" if r["status"] != "completed" else ""))
     ref = gradual_measures(runs_dir / _equiv_name(*EQUIV_REFERENCE))
     rows = []
-    for prec, tol, extra in EQUIV_CANDIDATES:
-        c = gradual_measures(runs_dir / _equiv_name(prec, tol, extra))
+    for cand in EQUIV_CANDIDATES:
+        c = gradual_measures(runs_dir / _equiv_name(*cand))
+        prec, tol, extra = _equiv_label(*cand)
         # snapshot times differ between runs (adaptive dt): the candidate's front, interpolated to
         # the reference's snapshot times inside the candidate's own span
         tc = np.array(sorted(c["fronts"]))
@@ -379,7 +393,7 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
             if dfr > 0.01:
                 break
             until = t
-        rows.append(dict(precision=prec, tol=tol, extra=" ".join(extra), front_max_rel=front, n_fronts=len(common),
+        rows.append(dict(precision=prec, tol=tol, extra=extra, front_max_rel=front, n_fronts=len(common),
                          front_1pct_until=until,
                          wetted=c["wetted"], wetted_rel=abs(c["wetted"] - ref["wetted"]) / ref["wetted"],
                          arrival=c["arrival"], arrival_rel=abs(c["arrival"] - ref["arrival"]) / ref["arrival"],
@@ -394,11 +408,13 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
                       "\n".join([",".join(cols)] + [",".join(_fmt(r[k]) for k in cols) for r in rows]) + "\n")
     L = ["# Settings against the f64, CG tol 1e-10 reference", "",
          f"Made by `taichi-mps study equivalence --out {out_dir}`: `cases/gradual_dam_2d.toml` (T = 0.2 s, "
-         f"l0 = 0.002) to t = {EQUIV_END:g} s with each setting, 1 thread. Bars: surge front (largest relative "
+         f"l0 = 0.002) to t = {EQUIV_END:g} s with each setting, on 1 thread unless the row says. Bars: surge front (largest relative "
          "difference over the snapshots between the first floor contact and the arrival at P1) and P1 arrival "
          "within 1 %, filtered P1 impact peak within 5 %.", "",
          "P1 arrival is the report's: the first fluid particle within 2 l0 of P1. P1 wetted is a second, bulk "
          "measure: the first time the filtered P1 reaches the head of two particle layers, rho g 2 l0 (39 Pa).", "",
+         "The defaults are the reference's settings (f64, CG tol 1e-10, README: Accuracy); their row is a run "
+         "of the case file as it is, on 2 threads, as the bench times it.", "",
          f"Reference: P1 arrival {ref['arrival']:.4f} s, wetted {ref['wetted']:.4f} s, impact peak "
          f"{ref['impact']:.0f} Pa at {ref['impact_time']:.4f} s, {len(ref['fronts'])} front samples.", "",
          "| precision | CG tol | surge front, largest difference | front within 1 % up to [s] | P1 arrival [s] | "
