@@ -162,6 +162,17 @@ def test_surface_slab_stiffness():
     assert surface_slab_stiffness("paper", 2.1)[0] < -5.0      # the paper's weight buckles at depth
 
 
+def _assemble_at(s, x):
+    """Move the particles to x (at rest), then flag the surface and assemble the PPE
+    (dt = 1e-4 s); returns the number of rows."""
+    s.x.from_numpy(x)
+    s.grid.build(s.x, s.active, s.kind)
+    s.vstar.copy_from(s.v)
+    s._density_surface()
+    s._assemble(1e-4)
+    return s.pcg.nrows[None]
+
+
 @pytest.mark.parametrize("source", ["compression", "interior", "full"])
 def test_density_source_options_on_an_expanded_block(source):
     # a resting block stretched by 4 %: n* < n0 everywhere and div u* = 0, so each PPE row's
@@ -171,12 +182,7 @@ def test_density_source_options_on_an_expanded_block(source):
     x = s.x.to_numpy()
     fl = s.parts.kind == 0
     x[fl] = 0.2 + (x[fl] - 0.2) * 1.04
-    s.x.from_numpy(x)
-    s.grid.build(s.x, s.active, s.kind)
-    s.vstar.copy_from(s.v)
-    s._density_surface()
-    s._assemble(1e-4)
-    m = s.pcg.nrows[None]
+    m = _assemble_at(s, x)
     rows = s.part_of.to_numpy()[:m]
     b = s.pcg.b.to_numpy()[:m]
     surf = s.surf.to_numpy().astype(bool)
@@ -242,12 +248,7 @@ def test_wall_unknowns_against_a_brute_force_rule(rule):
     kind = s.parts.kind
     drop = np.nonzero(kind == 0)[0][-1]
     x[drop] = (0.4 - 0.3 * s.l0, 0.2)         # 0.8 l0 from the first wall layer, as spray hits it
-    s.x.from_numpy(x)
-    s.grid.build(s.x, s.active, s.kind)
-    s.vstar.copy_from(s.v)
-    s._density_surface()
-    s._assemble(1e-4)
-    m = s.pcg.nrows[None]
+    m = _assemble_at(s, x)
     got = set(s.part_of.to_numpy()[:m].tolist())
     surf = s.surf.to_numpy().astype(bool)
     assert surf[drop]
