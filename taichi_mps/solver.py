@@ -286,6 +286,14 @@ class MPSSolver:
         return res
 
     @ti.func
+    def _pair_bulk(self, i, j, rij, r):
+        """1 for a fluid neighbour off the free surface (model.wall_unknowns = 'bulk')."""
+        res = 0
+        if self.kind[j] == FLUID and self.surf[j] == 0:
+            res = 1
+        return res
+
+    @ti.func
     def _pair_pmin(self, i, j, rij, r):
         pm = 1e30
         if self.kind[j] != DUMMY:
@@ -382,12 +390,8 @@ class MPSSolver:
                     if self.fluid_near[i] > 0:
                         unk = 1
                         if ti.static(self.wall_bulk):     # only fluid off the free surface counts
-                            unk = 0
-                            for k in range(self.grid.count[i]):
-                                j = self.grid.nbr[i, k]
-                                if self.kind[j] == FLUID and self.active[j] and self.surf[j] == 0:
-                                    if (self.x[j] - self.x[i]).norm() < self.re_pass:
-                                        unk = 1
+                            if self.nsum(i, self.re_pass, 0, self._pair_bulk) == 0:
+                                unk = 0
             self.row_of[i] = unk
         ti.loop_config(serialize=True)
         for _ in range(1):
