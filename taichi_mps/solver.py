@@ -776,9 +776,9 @@ class MPSSolver:
                     f"t = {o['t']:.5f} s (step {self.steps}, u_max = {o['umax']:.3g} m/s): the flow is blowing up; "
                     f"lower time.dt (the cap of the adaptive dt) or time.courant_target")
             # the dt follows the previous step's u_max, so a step's Courant number stays near the
-            # target (measured: up to 1.9 x in the committed runs, one step at 3.05 x in a run that went
-            # on to its end, 3.3 x in another); far past it (8.8-50 x, measured) the flow has outrun
-            # the dt within a step and can reach NaN before dt falls below dt_min
+            # target (measured: up to 1.9 x in the committed runs, 2.2 x in the stability study's Courant
+            # rows, README); far past it (8.8-50 x, measured) the flow has outrun the dt within a step
+            # and can reach NaN before dt falls below dt_min
             if o["courant"] > tm.courant_stop * tm.courant_target:
                 raise SimulationError(
                     f"Courant number {o['courant']:.3g} at t = {o['t']:.5f} s (step {self.steps}, u_max = "

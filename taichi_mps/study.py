@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import F32_MIN_TOL
+from .case import F32_MIN_TOL, Solver
 
 L0S = (0.008, 0.004, 0.002, 0.001)
 TOLS = (1e-4, 1e-6, 1e-8)
@@ -325,7 +325,6 @@ def _equiv_name(prec, tol, extra=(), threads=1):
 def _equiv_label(prec, tol, extra=(), threads=1):
     """(precision, CG tol) columns of the table; the defaults as the case file gives them."""
     if tol is None:
-        from .case import Solver
         d = Solver()
         prec, tol = f"{d.precision} (defaults)", d.cg_tol
     notes = list(extra) + ([f"{threads} threads"] if threads != 1 else [])
