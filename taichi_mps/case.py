@@ -161,6 +161,11 @@ class Model:
                                     "W(r)/r^2 within re_n (eq. 4, C = D/n0); 'sqrt' = sqrt(re_grad/r - 1)/r within "
                                     "re_grad, C from the lattice (linear fields exact), stable on a loaded lattice")
     re_grad: float = _opt(2.3, lo=1.0, hi=4.0, doc="radius of the 'sqrt' gradient weight [l0]")
+    surface_gradient: str = _opt("plain", choices=("plain", "mirror"),
+                                 doc="gradient of a free-surface particle: 'plain' = the same sum as inside (its "
+                                     "missing half neighbourhood halves the normal component); 'mirror' = the normal "
+                                     "component (along F, eq. 8) doubled, as mirrored neighbours beyond the surface "
+                                     "would give (with 'sum' and 'min')")
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
     collision_distance: float = _opt(0.5, lo=0.0, hi=1.0, doc="collision distance [l0]")
     restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")

@@ -119,6 +119,7 @@ class MPSSolver:
         self.alpha = m.surface_alpha
         self.count_low = m.surface_count * max_lattice_neighbours(D, m.re_n, 1.0)
         self.gradient_min = m.gradient == "min"
+        self.surface_mirror = m.surface_gradient == "mirror"
         self.gradient_corrected = m.gradient in ("corrected", "corrected_min")
         self.corr_repel = m.gradient == "corrected_min"
         self.zero_negative = m.negative_pressure == "zero"
@@ -585,7 +586,22 @@ class MPSSolver:
                     g[a] += self.c_gradp * (self.p[i] - pmin) * acc[self.dim * (self.dim + 1) + a]
         else:
             g = self._lattice_gradient(i)
+            if ti.static(self.surface_mirror):
+                if self.surf[i]:
+                    g = self._mirror_normal(i, g)
         return g
+
+    @ti.func
+    def _mirror_normal(self, i, g):
+        """Surface particle: g + (g.e) e, e = F/|F| its outward normal (eq. 8). Its neighbourhood is the
+        half below the surface; neighbours mirrored across it would double the normal component."""
+        f = self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+        nrm = f.norm()
+        res = g
+        if nrm > 0.0:
+            e = f / nrm
+            res = g + g.dot(e) * e
+        return res
 
     @ti.func
     def _corrected_sums(self, i):
@@ -668,6 +684,20 @@ class MPSSolver:
         self.p.from_numpy(np.asarray(phi, dtype=self.np_real))
         self._operators_of_p()
         return self.div.to_numpy(), self.dv.to_numpy()
+
+    @ti.kernel
+    def _gradient_of_p(self):
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] == FLUID:
+                self.dv[i] = self._grad_p(i)
+
+    def gradient_at_rest(self, phi):
+        """The corrector's pressure gradient of a field phi with the free-surface flags of the current
+        positions, nothing moved (tests)."""
+        self.surface_at_rest()
+        self.p.from_numpy(np.asarray(phi, dtype=self.np_real))
+        self._gradient_of_p()
+        return self.dv.to_numpy()
 
     def surface_at_rest(self):
         """Number density and free-surface flags at the current positions, nothing moved (tests)."""

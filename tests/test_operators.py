@@ -104,6 +104,34 @@ def test_gradient_of_linear_field_is_its_slope(form, weight_kind):
     np.testing.assert_allclose(grad[sel], np.broadcast_to(slope, grad[sel].shape), rtol=1e-9)
 
 
+@pytest.mark.parametrize("precision, rtol", [("f64", 1e-9), ("f32", 1e-4)])
+def test_mirror_surface_gradient_holds_the_top_layer_of_a_hydrostatic_block(precision, rtol):
+    """P = rho g (y_top - y) on a lattice block, zero on its top layer. On a top-layer particle the
+    sum gradient sees only the half lattice below: exactly -rho g / 2 along y ('plain'). Mirrored
+    neighbours above double the normal component: -rho g, the hydrostatic balance ('mirror').
+    Interior particles are the same in both. Tolerance: round-off of the lattice sums (f32: 1e-4)."""
+    rho_g = 1000.0 * 9.81
+    res = {}
+    for mode in ("plain", "mirror"):
+        case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__surface_gradient=mode, solver__cg_tol=1e-6,
+                          solver__precision=precision)
+        s = MPSSolver(case)
+        x = s.parts.x
+        fl = s.parts.kind == 0
+        y_top = x[fl, 1].max()
+        grad = s.gradient_at_rest(np.where(fl, rho_g * (y_top - x[:, 1]), 0.0))
+        top = fl & (x[:, 1] > y_top - 0.5 * s.l0) & (x[:, 0] > 0.1 + 2.4 * s.l0) & (x[:, 0] < 0.3 - 2.4 * s.l0)
+        inner = interior(s, 2.4 * s.l0)
+        assert top.sum() == 16 and inner.sum() > 100
+        np.testing.assert_allclose(grad[inner], np.broadcast_to([0.0, -rho_g], grad[inner].shape),
+                                   rtol=rtol, atol=rtol * rho_g)
+        res[mode] = grad[top]
+    np.testing.assert_allclose(res["plain"], np.broadcast_to([0.0, -rho_g / 2], res["plain"].shape),
+                               rtol=rtol, atol=rtol * rho_g)
+    np.testing.assert_allclose(res["mirror"], np.broadcast_to([0.0, -rho_g], res["mirror"].shape),
+                               rtol=rtol, atol=rtol * rho_g)
+
+
 def test_free_surface_flags_mark_the_outer_layer_only(block_solver):
     s = block_solver
     _, surf = s.surface_at_rest()
