@@ -11,9 +11,9 @@ import json
 import sys
 from pathlib import Path
 
-from taichi_mps.backend import init_taichi
+from taichi_mps.core.backend import init_taichi
 from taichi_mps.case import load_case
-from taichi_mps.measures import dam_break_validation, load_validation
+from taichi_mps.analysis.measures import dam_break_validation, load_validation
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 
@@ -25,7 +25,7 @@ def main():
     over["domain.l0"] = l0
     case = load_case(CASES / "dam_break_2d.toml", over)
     init_taichi("cpu", 1, case.solver.precision)
-    from taichi_mps.solver import MPSSolver, SimulationError
+    from taichi_mps.core.solver import MPSSolver, SimulationError
     s = MPSSolver(case)
     r = dam_break_validation(s, load_validation(), a=0.1)
     inside = 0

@@ -10,9 +10,9 @@ the largest pressure is; DENSE=T prints every step from t = T s on."""
 import sys, json, time, math, os
 DENSE=float(os.environ.get('DENSE','1e9'))
 import numpy as np
-from taichi_mps.backend import init_taichi
+from taichi_mps.core.backend import init_taichi
 from taichi_mps.case import case_from_dict
-from taichi_mps.kinds import FLUID
+from taichi_mps.core.kinds import FLUID
 
 def make(H, LH, l0, over):
     L = LH * H
@@ -30,7 +30,7 @@ def main():
     H, LH, l0, tend = float(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
     over = json.loads(sys.argv[5]) if len(sys.argv) > 5 else {}
     init_taichi("cpu", threads=1, precision="f64")
-    from taichi_mps.solver import MPSSolver, SimulationError
+    from taichi_mps.core.solver import MPSSolver, SimulationError
     case, Ltank = make(H, LH, l0, over)
     s = MPSSolver(case)
     rgh = 1000 * 9.81 * H
@@ -67,7 +67,7 @@ def main():
     pr = np.array(probe)
     late = pr[pr[:, 0] * tau >= 4]
     if len(late):
-        from taichi_mps.runner import moving_average_t
+        from taichi_mps.analysis.signals import moving_average_t
         m = moving_average_t(late[:, 0], late[:, 1], 0.01)
         print(f"late probe range [{late[:,1].min():.2f},{late[:,1].max():.2f}] rms(raw-10ms) {np.sqrt(np.mean((late[:,1]-m)**2)):.3f}")
 main()

@@ -9,11 +9,11 @@ import sys, json
 from pathlib import Path
 CASES = Path(__file__).resolve().parents[1] / 'cases'
 import numpy as np
-from taichi_mps.backend import init_taichi
+from taichi_mps.core.backend import init_taichi
 from taichi_mps.case import load_case
 init_taichi("cpu", threads=1, precision="f64")
-from taichi_mps.solver import MPSSolver, SimulationError
-from taichi_mps.kinds import FLUID
+from taichi_mps.core.solver import MPSSolver, SimulationError
+from taichi_mps.core.kinds import FLUID
 l0 = float(sys.argv[1]); over = json.loads(sys.argv[2]) if len(sys.argv) > 2 else {}
 over["domain.l0"] = l0
 c = load_case(CASES / "gradual_dam_2d.toml", over)

@@ -3,10 +3,10 @@ import sys, json, time, math
 from pathlib import Path
 CASES = Path(__file__).resolve().parents[1] / 'cases'
 import numpy as np
-from taichi_mps.backend import init_taichi
+from taichi_mps.core.backend import init_taichi
 from taichi_mps.case import load_case
 init_taichi("cpu", threads=1, precision="f64")
-from taichi_mps.solver import MPSSolver
+from taichi_mps.core.solver import MPSSolver
 name, l0, tend = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 over = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
 over["domain.l0"] = l0

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from taichi_mps.case import load_case
-from taichi_mps.measures import load_buchner, wall_pressure_peaks
+from taichi_mps.analysis.measures import load_buchner, wall_pressure_peaks
 
 run = Path(sys.argv[1])
 case = load_case(run / "case.toml")

@@ -1,5 +1,5 @@
 import sys
 
-from .cli import main
+from taichi_mps.apps.cli import main
 
 sys.exit(main())

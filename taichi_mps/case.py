@@ -553,3 +553,17 @@ def reference_rows():
             rows.append((f"{tname}.{f.name}", f.type, "required" if default is REQUIRED else default,
                          f.metadata.get("doc", "")))
     return rows
+
+
+def parse_overrides(items):
+    """TABLE.KEY=VALUE strings (the --set options) as a dict of overrides; VALUE is read as TOML, else as text."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise CaseError(f"--set {item!r}: expected TABLE.KEY=VALUE")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = tomllib.loads(f"v = {v.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[k.strip()] = v.strip()
+    return out

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taichi_mps import backend
-from taichi_mps.backend import fit_case
+from taichi_mps.core import backend
+from taichi_mps.core.backend import fit_case
 
 from helpers import case_file
 

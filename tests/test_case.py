@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from taichi_mps.case import CaseError, case_from_dict, case_to_toml, load_case
-from taichi_mps.cli import main
+from taichi_mps.apps.cli import main
 
 from helpers import CASES, ROOT
 
@@ -80,7 +80,7 @@ def test_bad_override_is_reported(tmp_path, capsys):
 
 
 def test_f32_with_too_small_tolerance_is_refused():
-    from taichi_mps.solver import MPSSolver
+    from taichi_mps.core.solver import MPSSolver
     case = load_case(CASES / "hydrostatic_2d.toml", {"solver.precision": "f32", "domain.l0": 0.02})
     with pytest.raises(CaseError, match="solver.cg_tol"):
         MPSSolver(case)
@@ -98,7 +98,7 @@ def test_readme_case_reference_lists_every_option_with_its_default():
 def test_water_jitter_moves_the_fluid_by_at_most_its_size_and_repeats_with_its_seed():
     """water.jitter = j: each initial fluid coordinate moves by a uniform offset in [-j, j] l0, drawn from
     the block's seed; 0 (the default) is the exact lattice. 'water.jitter' sets every block."""
-    from taichi_mps.geometry import water_particles
+    from taichi_mps.core.geometry import water_particles
     base = load_case(CASES / "dam_break_2d.toml")
     x0 = water_particles(base)
     j = 1e-3

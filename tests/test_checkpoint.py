@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from taichi_mps.runner import CHECKPOINT, resume_run, run_case
+from taichi_mps.apps.runner import CHECKPOINT, resume_run, run_case
 
 from helpers import CASES, case_file
 
@@ -138,7 +138,7 @@ def test_resume_of_a_finished_run_says_so_and_exits_0(uninterrupted, tmp_path, c
     """A second resume of a run that reached its end reruns nothing: it says so, exits 0 and leaves
     the outputs as they are."""
     import shutil
-    from taichi_mps.cli import main
+    from taichi_mps.apps.cli import main
     src = uninterrupted
     out = tmp_path / "done"
     shutil.copytree(src, out)

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from taichi_mps.dam import DamMotion
-from taichi_mps.solver import MPSSolver
+from taichi_mps.core.dam import DamMotion
+from taichi_mps.core.solver import MPSSolver
 
 from helpers import case_file
 
@@ -67,8 +67,8 @@ def test_sunk_dam_fills_exactly_the_floor_it_replaced(name):
     """Once the plate has sunk by its height, its part inside the floor layers and the tank
     particles together are exactly the tank's wall lattice without a dam: no hole (water ran
     out through one at the plate's foot next to the 3D side walls) and no doubled site."""
-    from taichi_mps.geometry import build_particles, tank_particles
-    from taichi_mps.kinds import FLUID
+    from taichi_mps.core.geometry import build_particles, tank_particles
+    from taichi_mps.core.kinds import FLUID
     case = case_file(name, **{"domain.l0": 0.02})
     l0 = case.domain.l0
     sink = (case.domain.wall_layers + case.domain.dummy_layers) * l0

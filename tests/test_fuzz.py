@@ -65,7 +65,7 @@ def _check(d, solver_runs):
         assert str(e).strip(), "empty message"
         return
     # valid: it must run a step
-    from taichi_mps.solver import MPSSolver, SimulationError
+    from taichi_mps.core.solver import MPSSolver, SimulationError
     if solver_runs[0] < 6:          # bound the compile time of the test
         solver_runs[0] += 1
         try:

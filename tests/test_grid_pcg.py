@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from taichi_mps.grid import NeighbourGrid
-from taichi_mps.pcg import PCG
+from taichi_mps.core.grid import NeighbourGrid
+from taichi_mps.core.pcg import PCG
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -146,7 +146,7 @@ def test_reused_neighbour_list_holds_every_pair_the_sums_use(model):
     re_grad). With re_lap = 2.1 < re_grad = 2.3, a cutoff from re_n and re_lap alone would miss
     pairs at 2.1-2.3 l0, among them the sqrt(5) l0 pairs that hold the surface row."""
     from helpers import block_case
-    from taichi_mps.solver import MPSSolver
+    from taichi_mps.core.solver import MPSSolver
     s = MPSSolver(block_case((0.0, 0.0), (0.05, 0.05), l0=0.01, **model))
     radii = [s.re_n, s.re_lap] + ([s.re_grad] if s.grad_sqrt else [])
     assert s.grid.cutoff - 2 * s.half_skin >= max(radii) - 1e-12

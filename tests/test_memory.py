@@ -1,7 +1,7 @@
 """Memory from the field layout: each field's size is what its data occupies."""
 
-from taichi_mps.memory import field_bytes, memory_report, solver_fields
-from taichi_mps.solver import MPSSolver
+from taichi_mps.core.memory import field_bytes, memory_report, solver_fields
+from taichi_mps.core.solver import MPSSolver
 
 from helpers import case_file
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from taichi_mps.operators import lambda0_lattice, n0_lattice, weight, w_ti
-from taichi_mps.solver import MPSSolver
+from taichi_mps.core.operators import lambda0_lattice, n0_lattice, weight, w_ti
+from taichi_mps.core.solver import MPSSolver
 
 from helpers import block_case
 
@@ -147,7 +147,7 @@ def test_neighbour_count_surface_criterion():
     # re_n = 2.1 l0, n*/n0 = 0.97 (just at the threshold) and F = 0 by symmetry, so the n*/F test
     # keeps it interior; model.surface_count = 0.7 (8 < 0.7 x 12) flags it
     from helpers import block_case
-    from taichi_mps.solver import MPSSolver
+    from taichi_mps.core.solver import MPSSolver
     flags = {}
     for frac in (0.0, 0.7):
         s = MPSSolver(block_case((0.2, 0.2), (0.23, 0.23), l0=0.01, model__surface_count=frac))
@@ -159,7 +159,7 @@ def test_neighbour_count_surface_criterion():
 
 
 def test_gradient_constants_and_loaded_lattice_stiffness():
-    from taichi_mps.operators import gradient_constant, lattice_shear_stiffness
+    from taichi_mps.core.operators import gradient_constant, lattice_shear_stiffness
     # the paper's constant is D/n0
     assert gradient_constant(2, "paper", 2.1) == pytest.approx(2 / n0_lattice(2, 2.1), rel=1e-12)
     assert gradient_constant(3, "paper", 2.1) == pytest.approx(3 / n0_lattice(3, 2.1), rel=1e-12)
@@ -179,7 +179,7 @@ def test_surface_slab_stiffness():
     """The frozen-pressure slab under a free surface (docs/model.md, 'the still tank does not stay still
     for ever'): with the 'sqrt' weight at re_grad = 2.3 its least mode is stable but weak and lives
     near the surface; a larger radius (2.4) or the paper's weight has a growing mode."""
-    from taichi_mps.operators import surface_slab_stiffness
+    from taichi_mps.core.operators import surface_slab_stiffness
     k23, top23 = surface_slab_stiffness("sqrt", 2.3)
     assert k23 == pytest.approx(0.0644, abs=1e-3)
     assert 0.3 < top23 < 0.5                      # a third of the mode's energy in the top row
@@ -240,7 +240,7 @@ def test_predictor_viscosity_against_a_brute_force_sum(walls):
     for wall j (model.artificial_viscosity_walls). A random velocity field on a block at the floor,
     so fluid-wall pairs are in the sum. Exact up to round-off."""
     from helpers import block_case
-    from taichi_mps.operators import weight
+    from taichi_mps.core.operators import weight
     s = MPSSolver(block_case((0.0, 0.0), (0.1, 0.06), l0=0.01, model__artificial_viscosity=3e-3,
                              model__artificial_viscosity_walls=walls, fluid__nu=1e-3, fluid__gravity=0.0))
     rng = np.random.default_rng(3)
@@ -442,7 +442,7 @@ def test_hydrostatic_start_is_rho_g_depth():
     and for a wall particle within max(re_n, re_lap) of a block; exact values (two blocks, tops 0.2 and
     0.1 m)."""
     from taichi_mps.case import case_from_dict
-    from taichi_mps.geometry import build_particles, hydrostatic_pressure
+    from taichi_mps.core.geometry import build_particles, hydrostatic_pressure
     case = case_from_dict({"domain": {"dim": 2, "l0": 0.01},
                            "water": [{"min": [0.0, 0.0], "max": [0.1, 0.2]},
                                      {"min": [0.25, 0.0], "max": [0.4, 0.1]}]})

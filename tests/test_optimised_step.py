@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from helpers import case_file
-from taichi_mps.kinds import DUMMY, FLUID
-from taichi_mps.operators import weight
-from taichi_mps.solver import MPSSolver
+from taichi_mps.core.kinds import DUMMY, FLUID
+from taichi_mps.core.operators import weight
+from taichi_mps.core.solver import MPSSolver
 
 
 def _run(pre, steps=60):
@@ -40,7 +40,7 @@ def test_probes_equal_brute_force_sum():
     x, p, kind, act = snap["x"], snap["p"], snap["kind"], snap["active"]
     s._probes()
     got = s.stats.to_numpy()
-    from taichi_mps.solver import N_STATS
+    from taichi_mps.core.solver import N_STATS
     for q, pr in enumerate(s.case.probes):
         xq = np.array(pr.position)
         use = act & (kind != DUMMY)

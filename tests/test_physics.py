@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from taichi_mps.measures import dam_break_validation, load_validation
-from taichi_mps.solver import MPSSolver
+from taichi_mps.analysis.measures import dam_break_validation, load_validation
+from taichi_mps.core.solver import MPSSolver
 
 from helpers import case_file
 

@@ -1,8 +1,8 @@
 """3D physics at coarse resolution, from the same solver code with D = 3 (tolerances per test)."""
 import numpy as np
 
-from taichi_mps.measures import surge_front
-from taichi_mps.solver import MPSSolver
+from taichi_mps.analysis.measures import surge_front
+from taichi_mps.core.solver import MPSSolver
 
 from helpers import case_file
 

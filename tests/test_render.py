@@ -1,12 +1,12 @@
-"""Tests for the headless Taichi rasteriser (taichi_mps.render)."""
+"""Tests for the headless Taichi rasteriser (taichi_mps.render.frames)."""
 import time
 
 import matplotlib
 import numpy as np
 import pytest
 
-from taichi_mps.kinds import DUMMY, FLUID, WALL
-from taichi_mps.render import FONT, Renderer, draw_text, text_width
+from taichi_mps.core.kinds import DUMMY, FLUID, WALL
+from taichi_mps.render.frames import FONT, Renderer, draw_text, text_width
 
 WHITE = np.array([255, 255, 255], dtype=np.uint8)
 L0 = 0.002

@@ -1,12 +1,12 @@
-"""Tests for the headless 3D sphere renderer with a z-buffer (taichi_mps.render3d)."""
+"""Tests for the headless 3D sphere renderer with a z-buffer (taichi_mps.render.frames3d)."""
 import os
 
 import matplotlib
 import numpy as np
 import pytest
 
-from taichi_mps.kinds import DUMMY, FLUID, WALL
-from taichi_mps.render3d import Renderer3D
+from taichi_mps.core.kinds import DUMMY, FLUID, WALL
+from taichi_mps.render.frames3d import Renderer3D
 
 WHITE = np.array([255, 255, 255], dtype=np.uint8)
 

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from taichi_mps.report import linear_fit, make_report
-from taichi_mps.sweep import parse_params, sweep
+from taichi_mps.analysis.report import linear_fit, make_report
+from taichi_mps.apps.sweep import parse_params, sweep
 
 from helpers import CASES
 
@@ -69,7 +69,7 @@ def test_report_is_remade_identically(tiny_report, tmp_path):
 
 
 def test_first_impact_is_the_largest_filtered_value_within_the_window_after_arrival():
-    from taichi_mps.measures import first_impact
+    from taichi_mps.analysis.measures import first_impact
     t = np.arange(0.0, 1.0, 0.01)
     p = np.where((t > 0.3) & (t < 0.35), 50.0, 0.0) + np.where(t > 0.8, 90.0, 0.0)   # a later, larger peak
     peak, tp = first_impact(t, p, arrival=0.25, window=0.25)
@@ -82,7 +82,7 @@ def test_buchner_wall_pressure_data_give_the_published_peaks():
     """The shipped digitisation of Buchner (2002): its first peak is 0.69 rho g H at t sqrt(g/H) = 2.77
     and its later maximum 0.88 at 5.83, the figures quoted for this experiment (first peak about 0.69
     at about 2.75, later maximum about 0.88 at about 5.8), read by the same rule the runs are judged by."""
-    from taichi_mps.measures import load_buchner, wall_pressure_peaks
+    from taichi_mps.analysis.measures import load_buchner, wall_pressure_peaks
     d = load_buchner()
     assert d.shape == (98, 2) and np.all(np.diff(d[:, 0]) > 0)
     arrival = d[np.argmax(d[:, 1] >= 0.1), 0]
@@ -110,7 +110,7 @@ def test_report_takes_fig8_from_the_ensemble_means(tiny_report, tmp_path):
 
 
 def test_report_of_a_missing_directory_is_a_clear_error(tmp_path, capsys):
-    from taichi_mps.cli import main
+    from taichi_mps.apps.cli import main
     assert main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2
     assert "nothing: no such directory" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()

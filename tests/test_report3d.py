@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from taichi_mps.report3d import PANEL_PX, make_report_3d, p1_peaks
-from taichi_mps.sweep import parse_params, sweep
+from taichi_mps.analysis.report3d import PANEL_PX, make_report_3d, p1_peaks
+from taichi_mps.apps.sweep import parse_params, sweep
 
 from helpers import CASES
 

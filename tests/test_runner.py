@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from taichi_mps.cli import main
-from taichi_mps.runner import centred_difference, moving_average_t, run_case
-from taichi_mps.solver import MPSSolver, SimulationError
+from taichi_mps.apps.cli import main
+from taichi_mps.apps.runner import run_case
+from taichi_mps.analysis.signals import centred_difference, moving_average_t
+from taichi_mps.core.solver import MPSSolver, SimulationError
 
 from helpers import CASES, case_file
 
@@ -62,7 +63,7 @@ def test_run_writes_every_output(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text(), parse_constant=strict)
     # the water never reaches P1 in 0.01 s: its arrival and first peak are null, read back as NaN
     assert s["probes"]["P1"]["arrival_time"] is None and s["probes"]["P1"]["first_peak_filtered"] is None
-    from taichi_mps.runner import load_summary
+    from taichi_mps.io.files import load_summary
     assert np.isnan(load_summary(out / "summary.json")["probes"]["P1"]["arrival_time"])
     for k in ["wall_time_s", "steps", "steps_per_s", "n_fluid", "n_total", "cg_iters_mean"]:
         assert k in s
@@ -161,7 +162,7 @@ def test_a_speed_guard_names_a_pressure_runaway_as_the_cause():
     import numpy as np
     import pytest
     from helpers import case_file
-    from taichi_mps.solver import MPSSolver, SimulationError
+    from taichi_mps.core.solver import MPSSolver, SimulationError
     s = MPSSolver(case_file("dam_break_2d", **{"domain.l0": 0.01, "time.adaptive": False}))   # the fixed-dt guard
     rgh = 1000.0 * 9.81 * 0.2
     o = s.step()
@@ -189,8 +190,8 @@ def test_a_sensor_probe_averages_the_wall_face_it_covers(dim):
     direction (round-off only); and not the kernel mean around the point, which takes in the floor."""
     import numpy as np
     from taichi_mps.case import case_from_dict
-    from taichi_mps.kinds import DUMMY
-    from taichi_mps.solver import MPSSolver, N_STATS
+    from taichi_mps.core.kinds import DUMMY
+    from taichi_mps.core.solver import MPSSolver, N_STATS
     l0 = 0.01
     pos = [0.4, 0.03] + ([0.05] if dim == 3 else [])
     d = {"domain": {"dim": dim, "l0": l0}, "water": [{"min": [0.2, 0.0] + ([0.0] if dim == 3 else []),
@@ -226,7 +227,7 @@ def test_a_sensor_off_every_tank_face_is_refused():
 
 def test_progress_off_a_terminal_prints_a_line_every_interval_with_an_eta_from_recent_throughput():
     import io
-    from taichi_mps.runner import Progress
+    from taichi_mps.apps.runner import Progress
     buf = io.StringIO()                      # not a terminal
     p = Progress(1.0, stream=buf, every=3600.0)
     p.update(0.1, 10)                        # within the interval: nothing
@@ -246,7 +247,7 @@ def test_probe_arrival_distance_counts_only_fluid_off_the_free_surface(precision
     (a body of water, not the spray or film ahead of it): against a brute-force minimum over the step's
     particles, exact. The probe sits on the block's top row, so the nearest fluid particle of any kind is
     nearer (the surface row) and the test tells the two rules apart."""
-    from taichi_mps.solver import MPSSolver
+    from taichi_mps.core.solver import MPSSolver
     from taichi_mps.case import case_from_dict
     case = case_from_dict({"domain": {"dim": 2, "l0": 0.01}, "water": [{"min": [0.1, 0.0], "max": [0.3, 0.1]}],
                            "probes": [{"name": "A", "position": [0.205, 0.095]}],

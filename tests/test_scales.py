@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from taichi_mps.case import case_from_dict
-from taichi_mps.scales import BARS, case_text, config_name, configurations, measure
+from taichi_mps.apps.scales import BARS, case_text, config_name, configurations, measure
 
 
 def test_every_configuration_is_a_valid_case_on_whole_l0():
@@ -64,7 +64,7 @@ def test_the_front_has_reached_a_wall_when_water_touches_it_at_any_height():
     """measures.touches_wall: a 2 x 2 clump (each particle has 3 neighbours within 2.1 l0) whose nearest
     particle is 1.5 l0 from the wall x = 1 counts, at 0.5 m above the floor too; the same clump 2.5 l0 away
     and a lone drop 0.5 l0 from the wall do not."""
-    from taichi_mps.measures import touches_wall
+    from taichi_mps.analysis.measures import touches_wall
     l0 = 0.01
     def snap(pts):
         pts = np.array(pts, float)

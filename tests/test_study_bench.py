@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from helpers import CASES, case_file
-from taichi_mps import study
-from taichi_mps.bench import speedups, suite_table
-from taichi_mps.cli import main
+from taichi_mps.apps import study
+from taichi_mps.apps.bench import speedups, suite_table
+from taichi_mps.apps.cli import main
 
 
 def test_accuracy_plan_covers_the_grid_but_not_f32_below_its_reach():

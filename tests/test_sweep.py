@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from taichi_mps.case import CaseError
-from taichi_mps.sweep import parse_params, plan, sweep
+from taichi_mps.apps.sweep import parse_params, plan, sweep
 
 from helpers import CASES
 
@@ -94,7 +94,7 @@ def test_dask_local_cluster_gives_the_same_results_as_local_processes(local_swee
 def test_rerun_resumes_a_checkpointed_unfinished_run(local_sweep, tmp_path):
     # a run stopped part-way (its summary says 'interrupted') with a checkpoint is resumed, not restarted,
     # and ends equal to the uninterrupted run of the local sweep
-    from taichi_mps.runner import run_case
+    from taichi_mps.apps.runner import run_case
     from helpers import case_file
     out_local, _ = local_sweep
     d = tmp_path / "dam.T=0.2"
@@ -116,7 +116,7 @@ def test_ensemble_runs_jittered_members_and_tabulates_arrival_and_first_peak(tmp
     summary.json gives them), members that differ only in water.seed, and ENSEMBLE.md."""
     import csv
     import json
-    from taichi_mps.cli import main
+    from taichi_mps.apps.cli import main
     out = tmp_path / "ens"
     code = main(["ensemble", str(CASES / "gradual_dam_2d.toml"), "--members", "2", "--param", "dam.T=0.2",
                  "--out", str(out), "--jitter", "1e-3", "--workers", "2", "--set", "domain.l0=0.01",
@@ -145,7 +145,7 @@ def test_ensemble_runs_jittered_members_and_tabulates_arrival_and_first_peak(tmp
 
 
 def test_ensemble_refuses_an_unknown_probe_before_any_run(tmp_path, capsys):
-    from taichi_mps.cli import main
+    from taichi_mps.apps.cli import main
     out = tmp_path / "ens"
     code = main(["ensemble", str(CASES / "gradual_dam_2d.toml"), "--members", "2", "--out", str(out),
                  "--probe", "nope"])

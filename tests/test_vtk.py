@@ -4,7 +4,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from taichi_mps.runner import run_case
+from taichi_mps.apps.runner import run_case
 
 from helpers import case_file
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import F32_MIN_TOL, Solver
+from taichi_mps.case import F32_MIN_TOL, Solver
 
 # the suite: (name, case file under the cases directory, overrides, warm-up steps, measured steps)
 SUITE = [
@@ -40,7 +40,7 @@ def bench(case, steps=1100, warmup=100, threads=None):
     """Build the solver and run one step (compile), then `warmup - 1` steps, then time steps
     warmup+1..steps one by one; the stage split comes from a separate synchronised pass."""
     import taichi as ti
-    from .solver import MPSSolver
+    from taichi_mps.core.solver import MPSSolver
     t0 = time.perf_counter()
     solver = MPSSolver(case)
     built = time.perf_counter() - t0
@@ -108,8 +108,8 @@ def configurations(arch):
 
 
 def run_suite(cases_dir, arch="cpu", out_json=None, only=None, log=print):
-    from .case import load_case
-    from .cli import parse_overrides
+    from taichi_mps.case import load_case
+    from taichi_mps.case import parse_overrides
     cases_dir = Path(cases_dir)
     results = dict(arch=arch, python=sys.version.split()[0], started=time.strftime("%Y-%m-%d %H:%M:%S"),
                    runs=[], startup={})
@@ -142,7 +142,7 @@ def run_suite(cases_dir, arch="cpu", out_json=None, only=None, log=print):
                     f"(compile {r['compile_s']:.2f} s)")
     results["speedup_1_to_2_threads"] = speedups(results["runs"])
     if out_json:
-        from .runner import atomic_write_text
+        from taichi_mps.io.files import atomic_write_text
         atomic_write_text(Path(out_json), json.dumps(results, indent=2))
         write_suite_md(results, Path(out_json).with_suffix(".md"), Path(out_json))
     return results
@@ -150,7 +150,7 @@ def run_suite(cases_dir, arch="cpu", out_json=None, only=None, log=print):
 
 def write_suite_md(results, path, json_path):
     """The suite's table as Markdown next to its JSON."""
-    from .runner import atomic_write_text
+    from taichi_mps.io.files import atomic_write_text
     atomic_write_text(path, f"# Benchmark suite ({results['arch']})\n\nMade by `taichi-mps bench --suite --arch "
                             f"{results['arch']} --json {json_path}` on {results['started']}, Python "
                             f"{results['python']}. Stage times in ms per step; each configuration ran in its "
@@ -169,7 +169,7 @@ def speedups(runs):
 
 def suite_table(results):
     """The suite as a Markdown table (and the start-up lines)."""
-    from .solver import TIMED_STAGES
+    from taichi_mps.core.solver import TIMED_STAGES
     stages = [k for k in TIMED_STAGES if k != "probes"]
     head = ("| case | particles | precision | threads | ms/step | us/particle-step | CG it/step | "
             + " | ".join(stages) + " | peak MB | compile s |")

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .kinds import FLUID
-from .measures import surge_front, touches_wall
-from .runner import atomic_write_text, load_summary, moving_average_t
+from taichi_mps.core.kinds import FLUID
+from taichi_mps.analysis.measures import surge_front, touches_wall
+from taichi_mps.io.files import atomic_write_text, load_summary
+from taichi_mps.analysis.signals import moving_average_t
 
 HEIGHTS = (0.1, 0.3, 0.6)          # column height H [m]
 ASPECTS = (0.5, 1.0, 2.0)          # L / H
@@ -104,7 +105,7 @@ def measure(run_dir, H, aspect, res):
 
 def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True, log=print):
     """Run (or resume) every configuration, then write scales.csv, SCALES.md and scales.png."""
-    from .sweep import run_one
+    from taichi_mps.apps.sweep import run_one
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     (runs_dir / "cases").mkdir(parents=True, exist_ok=True)
     specs = []

@@ -6,7 +6,7 @@ Input: a sweep directory of 3D runs that differ in ``dam.T``. Output:
   ``IMPACT_WINDOW`` after arrival), the peaks of the filtered P1 series before the reflected
   wave, particles lost, discharge check, wall time;
 - ``fig10_T{T}.png``: the flow at fixed moments, perspective view coloured by pressure
-  (:class:`taichi_mps.render3d.Renderer3D`, z-buffered shaded spheres), one row per T in
+  (:class:`taichi_mps.render.frames3d.Renderer3D`, z-buffered shaded spheres), one row per T in
   ``fig10_flow.png``, and ``fig10_side.png``: the orthographic side view coloured by speed;
 - ``fig11_p1.png``: P1 pressure against time for every T;
 - ``probes_T{T}.csv``: each run's probe table (t, raw and filtered P1), copied;
@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .measures import IMPACT_WINDOW
-from .report import _fmt, _plt, _save, load_sweep, run_measures
+from taichi_mps.analysis.measures import IMPACT_WINDOW
+from taichi_mps.analysis.report import _fmt, _plt, _save, load_sweep, run_measures
 
 FIG10_TIMES = (0.15, 0.3, 0.45, 0.6)
 PANEL_PX = 320                 # width of one rendered panel
@@ -84,14 +84,14 @@ def _write_png(path, img):
 
 
 def _label_rows(img, labels, row_h, scale=2):
-    from .render import draw_text
+    from taichi_mps.render.frames import draw_text
     for k, lab in enumerate(labels):
         draw_text(img, lab, 6, k * row_h + 6, scale, (0, 0, 0))
     return img
 
 
 def make_report_3d(sweep_dir: Path, out: Path, compare_2d=None):
-    from .render3d import tank_renderer
+    from taichi_mps.render.frames3d import tank_renderer
     plt = _plt()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """MPS kernel and the lattice constants n0 and lambda0 (paper eqs. 3, 5, 6; SPEC §2).
 
 The per-pair Taichi functions live here too so that every operator shares one kernel
-definition. The neighbour sums themselves are in :mod:`taichi_mps.solver`.
+definition. The neighbour sums themselves are in :mod:`taichi_mps.core.solver`.
 """
 
 import itertools

@@ -15,7 +15,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor, as_completed as local_completed
 from pathlib import Path
 
-from .case import CaseError, load_case
+from taichi_mps.case import CaseError, load_case
 
 LOG_TAIL = 2000
 
@@ -43,7 +43,7 @@ def run_name(assign):
 def plan(case_path, params, out, fixed=()):
     """The runs of a sweep, each a dict with its name, overrides and directory; every combination
     is validated against the case schema before anything runs."""
-    from .cli import parse_overrides
+    from taichi_mps.case import parse_overrides
     runs = []
     keys = [k for k, _ in params]
     for combo in itertools.product(*[vals for _, vals in params]):
@@ -67,8 +67,8 @@ def is_finished(run_dir):
 
 def _same_case(run_dir, spec):
     """The checkpointed run is of the case this sweep member asks for."""
-    from .case import case_to_toml
-    from .cli import parse_overrides
+    from taichi_mps.case import case_to_toml
+    from taichi_mps.case import parse_overrides
     try:
         return (Path(run_dir) / "case.toml").read_text() == case_to_toml(
             load_case(spec["case"], parse_overrides(spec["sets"])))

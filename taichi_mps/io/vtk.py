@@ -42,5 +42,5 @@ def write_pvd(path: Path, entries) -> None:
     for t, name in entries:
         lines.append(f'    <DataSet timestep="{t:.9g}" group="" part="0" file={quoteattr(str(name))}/>')
     lines += ["  </Collection>", "</VTKFile>", ""]
-    from .runner import atomic_write_text
+    from taichi_mps.io.files import atomic_write_text
     atomic_write_text(Path(path), "\n".join(lines))

@@ -3,8 +3,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from .backend import ARCHS, BackendError, fit_case, init_taichi
-from .case import CaseError, load_case
+from taichi_mps.core.backend import ARCHS, BackendError, fit_case, init_taichi
+from taichi_mps.case import CaseError, load_case, parse_overrides
 
 
 def _positive(kind):
@@ -129,20 +129,6 @@ def build_parser():
     return p
 
 
-def parse_overrides(items):
-    from .case import tomllib
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise CaseError(f"--set {item!r}: expected TABLE.KEY=VALUE")
-        k, v = item.split("=", 1)
-        try:
-            out[k.strip()] = tomllib.loads(f"v = {v.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            out[k.strip()] = v.strip()
-    return out
-
-
 def _finish(s, out=None):
     print(f"{s['status']}: {s['steps']} steps to t = {s['t_end']:.4f} s in {s['wall_time_s']:.1f} s "
           f"({s['steps_per_s']:.1f} steps/s), mean CG iterations {s['cg_iters_mean']:.1f}")
@@ -173,9 +159,9 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         if args.command == "resume":
-            from .case import load_case as _load
+            from taichi_mps.case import load_case as _load
             out = Path(args.dir)
-            from .runner import load_summary
+            from taichi_mps.io.files import load_summary
             done = load_summary(out / "summary.json") if (out / "summary.json").is_file() else {}
             if done.get("status") == "completed" and (args.end_time is None or args.end_time <= done["t_end"] + 1e-12):
                 print(f"{out}: the run is finished (t = {done['t_end']:.6g} s); nothing to resume "
@@ -190,10 +176,10 @@ def main(argv=None):
                 # a resumed run equals the uninterrupted one bit for bit: not in another precision
                 raise BackendError(f"cannot resume a {case.solver.precision} run on {args.arch} in f32; "
                                    f"resume it on a backend with f64 (e.g. --arch cpu)")
-            from .runner import resume_run
+            from taichi_mps.apps.runner import resume_run
             return _finish(resume_run(out, end_time=args.end_time, checkpoint_every=args.checkpoint_every), out)
         if args.command == "study" and args.which == "scales":
-            from .scales import configurations, config_name, run_scales
+            from taichi_mps.apps.scales import configurations, config_name, run_scales
             names = {config_name(*c) for c in configurations()}
             for n in args.only or ():
                 if n not in names:
@@ -207,13 +193,13 @@ def main(argv=None):
             print(f"scale matrix written to {args.out}")
             return 0
         if args.command == "study" and args.which == "stability":
-            from .study import run_stability
+            from taichi_mps.apps.study import run_stability
             run_stability(args.cases, args.runs or "runs/stability", args.out, workers=args.workers,
                           log=lambda m: print(m, file=sys.stderr, flush=True))
             print(f"stability study written to {args.out}")
             return 0
         if args.command == "study" and args.which == "equivalence":
-            from .study import run_equivalence
+            from taichi_mps.apps.study import run_equivalence
             if not (Path(args.cases) / "gradual_dam_2d.toml").is_file():
                 print(f"error: --cases {args.cases}: no gradual_dam_2d.toml there", file=sys.stderr)
                 return 2
@@ -222,12 +208,12 @@ def main(argv=None):
             print(f"equivalence written to {args.out}")
             return 0
         if args.command == "study":
-            from .study import SCENES, run_accuracy
+            from taichi_mps.apps.study import SCENES, run_accuracy
             for f in SCENES.values():
                 if not (Path(args.cases) / f).is_file():
                     print(f"error: --cases {args.cases}: no {f} there", file=sys.stderr)
                     return 2
-            from .measures import DATA
+            from taichi_mps.analysis.measures import DATA
             args.data = args.data or str(DATA)
             if not (Path(args.data) / "martin_moyce_1952_n2_2.csv").is_file():
                 print(f"error: --data {args.data}: no martin_moyce_1952_n2_2.csv there", file=sys.stderr)
@@ -237,7 +223,7 @@ def main(argv=None):
             print(f"accuracy study written to {args.out}")
             return 0
         if args.command == "report":
-            from .report import load_ensemble, load_sweep, make_report
+            from taichi_mps.analysis.report import load_ensemble, load_sweep, make_report
             try:
                 runs = load_sweep(Path(args.sweep_dir))
                 if args.ensemble:
@@ -246,7 +232,7 @@ def main(argv=None):
                 print(f"error: {e}", file=sys.stderr)
                 return 2
             if runs[0].case.domain.dim == 3:
-                from .report3d import make_report_3d
+                from taichi_mps.analysis.report3d import make_report_3d
                 init_taichi("cpu", None, "f32")
                 make_report_3d(Path(args.sweep_dir), Path(args.out), args.compare_2d)
             else:
@@ -258,7 +244,7 @@ def main(argv=None):
             if args.case is not None:
                 print("error: bench --suite takes no case file", file=sys.stderr)
                 return 2
-            from .bench import SUITE, run_suite, suite_table
+            from taichi_mps.apps.bench import SUITE, run_suite, suite_table
             names = [s[0] for s in SUITE]
             for n in args.only or []:
                 if n not in names:
@@ -278,13 +264,13 @@ def main(argv=None):
         case = load_case(args.case, parse_overrides(args.set))
         if args.command == "memory":
             init_taichi("cpu", None, case.solver.precision)
-            from .memory import format_report, memory_report
-            from .solver import MPSSolver
+            from taichi_mps.core.memory import format_report, memory_report
+            from taichi_mps.core.solver import MPSSolver
             print(format_report(case, memory_report(MPSSolver(case))))
             return 0
         if args.command == "ensemble":
-            from .ensemble import run_ensemble, summarise
-            from .sweep import parse_params
+            from taichi_mps.apps.ensemble import run_ensemble, summarise
+            from taichi_mps.apps.sweep import parse_params
             Ts = ()
             if args.param:
                 (key, vals), = parse_params([args.param])
@@ -303,7 +289,7 @@ def main(argv=None):
             print(f"ensemble written to {args.out}")
             return 0 if all(r["status"] == "completed" for r in rows) else 1
         if args.command == "sweep":
-            from .sweep import parse_params, sweep
+            from taichi_mps.apps.sweep import parse_params, sweep
             res = sweep(args.case, parse_params(args.param), Path(args.out), workers=args.workers,
                         scheduler=args.scheduler, threads=args.threads, arch=args.arch,
                         end_time=args.end_time, no_frames=args.no_frames, fixed=args.set,
@@ -314,23 +300,23 @@ def main(argv=None):
                 print(f"  failed {r['name']}: {r.get('error', '')}", file=sys.stderr)
             return 1 if bad else 0
         if args.command == "run":
-            from .runner import OutputExistsError
+            from taichi_mps.io.files import OutputExistsError
             out = Path(args.out)
             if out.exists() and any(out.iterdir()) and not args.force:
                 raise OutputExistsError(f"{out}: directory is not empty; use --force to overwrite")
             case = start_backend(args.arch, args.threads, case)
-            from .runner import run_case
+            from taichi_mps.apps.runner import run_case
             return _finish(run_case(case, out, end_time=args.end_time, frames_every=args.frames_every,
                                     force=args.force, render=not args.no_frames,
                                     checkpoint_every=args.checkpoint_every), out)
         if args.command == "bench":
             case = start_backend(args.arch, args.threads, case)
-            from .bench import bench, print_bench
+            from taichi_mps.apps.bench import bench, print_bench
             res = bench(case, steps=args.steps, warmup=args.warmup, threads=args.threads)
             print_bench(res)
             if args.json:
                 import json
-                from .runner import atomic_write_text
+                from taichi_mps.io.files import atomic_write_text
                 atomic_write_text(Path(args.json), json.dumps(res, indent=2))
             return 0
     except CaseError as e:
@@ -340,7 +326,7 @@ def main(argv=None):
         print(f"error: {e}", file=sys.stderr)
         return 3
     except Exception as e:  # noqa: BLE001 - runner refusals are user errors, not crashes
-        from .runner import OutputExistsError
+        from taichi_mps.io.files import OutputExistsError
         if isinstance(e, OutputExistsError):
             print(f"error: {e}", file=sys.stderr)
             return 2

@@ -24,7 +24,7 @@ import os
 import numpy as np
 import taichi as ti
 
-from .kinds import DUMMY, FLUID, WALL
+from taichi_mps.core.kinds import DUMMY, FLUID, WALL
 
 __all__ = ["Renderer", "draw_text", "text_width", "FONT"]
 

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import load_case
-from .kinds import FLUID
-from .measures import IMPACT_WINDOW, first_impact, surge_front
-from .runner import load_summary, moving_average_t
+from taichi_mps.case import load_case
+from taichi_mps.core.kinds import FLUID
+from taichi_mps.analysis.measures import IMPACT_WINDOW, first_impact, surge_front
+from taichi_mps.io.files import load_summary
+from taichi_mps.analysis.signals import moving_average_t
 
 FIG3_TIMES = (0.075, 0.14, 0.25)
 FIG5_TIMES = (0.1, 0.2, 0.3, 0.4)

@@ -2,7 +2,7 @@
 
 Precision: f64 where the backend has it, f32 otherwise, and said so. A run asked in f64 on a
 backend other than the CPU first tries the f64 the solver needs (arithmetic, and the atomic add,
-max and min of its reductions) in a child process (:mod:`taichi_mps.f64_probe`); where that
+max and min of its reductions) in a child process (:mod:`taichi_mps.core.f64_probe`); where that
 fails the backend is started in f32 and :func:`fit_case` turns the case into its f32 version
 with a log line saying why.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import taichi as ti
 
-from .case import F32_MIN_TOL
+from taichi_mps.case import F32_MIN_TOL
 
 ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "opengl": "opengl", "metal": "metal"}
 PROBE_TIMEOUT_S = 300

@@ -16,62 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import Case, case_to_toml
-from .measures import first_impact, residual_height, surge_front
+from taichi_mps.case import Case, case_to_toml
+from taichi_mps.io.files import (OutputExistsError, atomic_savez, atomic_write_text, csv_text, load_summary,
+                                 nan_to_null, prepare_out_dir, remove_stale_temporaries)
+from taichi_mps.analysis.signals import arrival_time, centred_difference, moving_average_t
+from taichi_mps.analysis.measures import first_impact, residual_height, surge_front
 
 STATS_COLUMNS = ["t", "dt", "courant", "cg_iters", "cg_residual", "cg_converged", "n_surface",
                  "n_fluid_active", "n_escaped", "p_abs_max", "nd_mean"]
-
-
-class OutputExistsError(RuntimeError):
-    """The output directory is not empty and --force was not given."""
-
-
-def prepare_out_dir(out: Path, force: bool) -> None:
-    out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        if not force:
-            raise OutputExistsError(f"{out}: directory is not empty; use --force to overwrite")
-        for sub in ("snapshots", "frames", "vtk"):
-            d = out / sub
-            if d.is_dir():
-                for f in d.iterdir():
-                    f.unlink()
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "snapshots").mkdir(exist_ok=True)
-    (out / "frames").mkdir(exist_ok=True)
-
-
-def moving_average_t(t: np.ndarray, y: np.ndarray, window: float) -> np.ndarray:
-    """Mean of y over the samples within a centred time window (samples may be unevenly spaced)."""
-    t, y = np.asarray(t, float), np.asarray(y, float)
-    if window <= 0 or len(y) == 0:
-        return y.copy()
-    c = np.concatenate([[0.0], np.cumsum(y)])
-    lo = np.searchsorted(t, t - 0.5 * window * (1 + 1e-9), side="left")
-    hi = np.searchsorted(t, t + 0.5 * window * (1 + 1e-9), side="right")
-    return (c[hi] - c[lo]) / np.maximum(1, hi - lo)
-
-
-def centred_difference(t: np.ndarray, v: np.ndarray, window: float) -> np.ndarray:
-    """dV/dt by differencing V over `window` centred on each sample (one-sided at the ends)."""
-    t, v = np.asarray(t, float), np.asarray(v, float)
-    q = np.zeros_like(v)
-    if len(t) < 2:
-        return q
-    lo = np.searchsorted(t, t - 0.5 * window, side="left")
-    hi = np.searchsorted(t, t + 0.5 * window, side="right") - 1
-    hi = np.minimum(hi, len(t) - 1)
-    span = t[hi] - t[lo]
-    ok = span > 0
-    q[ok] = (v[hi][ok] - v[lo][ok]) / span[ok]
-    return q
-
-
-def arrival_time(t, dmin, threshold):
-    """First time the nearest fluid particle lies within `threshold` of the probe (NaN if never)."""
-    hit = np.nonzero(np.asarray(dmin) <= threshold)[0]
-    return float(t[hit[0]]) if len(hit) else float("nan")
 
 
 class Progress:
@@ -115,67 +67,6 @@ class Progress:
             self.stream.flush()
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write to a temporary file in the same folder, then rename: the file is whole or absent."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def atomic_savez(path: Path, **arrays) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
-
-
-def remove_stale_temporaries(out: Path) -> int:
-    """Delete temporary files left by a run that was killed while writing one."""
-    n = 0
-    for p in Path(out).rglob("*.tmp*"):
-        if p.is_file():
-            p.unlink()
-            n += 1
-    return n
-
-
-def _nan_to_null(o):
-    """NaN and inf (e.g. the arrival at a probe never reached) as JSON null: summary.json is strict JSON."""
-    if isinstance(o, dict):
-        return {k: _nan_to_null(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_nan_to_null(v) for v in o]
-    if isinstance(o, (float, np.floating)) and not math.isfinite(float(o)):
-        return None
-    return o
-
-
-def _null_to_nan(o):
-    if isinstance(o, dict):
-        return {k: _null_to_nan(v) for k, v in o.items()}
-    if isinstance(o, list):
-        return [_null_to_nan(v) for v in o]
-    return math.nan if o is None else o
-
-
-def load_summary(path) -> dict:
-    """A run's summary.json, its nulls (measures a run never reached) read back as NaN."""
-    return _null_to_nan(json.loads(Path(path).read_text()))
-
-
-def _csv_text(header, rows):
-    import io
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(header)
-    w.writerows(rows)
-    return buf.getvalue()
-
-
 CHECKPOINT = "checkpoint.npz"
 
 
@@ -185,7 +76,7 @@ class Runner:
 
     def __init__(self, case: Case, out: Path, *, end_time, frames_every, render, log, solver_factory=None,
                  checkpoint_every=None):
-        from .solver import MPSSolver
+        from taichi_mps.core.solver import MPSSolver
         self.case, self.out, self.log = case, Path(out), log
         self.end_time, self.frames_every = float(end_time), float(frames_every)
         self.checkpoint_every = checkpoint_every
@@ -194,12 +85,12 @@ class Runner:
         self.counts = self.solver.counts()
         self._draw = None             # (path, snapshot) -> PNG frame, or None without frames
         if render and case.domain.dim == 3:
-            from .render3d import tank_renderer
+            from taichi_mps.render.frames3d import tank_renderer
             r3 = tank_renderer(case, self.solver.n)
             self._draw = lambda path, s: r3.save_png(path, s["x"], s["kind"], s["p"], s["active"], s["t"],
                                                      is_dam=s["is_dam"])
         elif render:
-            from .render import Renderer
+            from taichi_mps.render.frames import Renderer
             lo, hi = case.tank_box()
             l0 = case.domain.l0
             m = case.wall_thickness + l0
@@ -301,7 +192,7 @@ class Runner:
         self.rec_front.append((float(snap["t"]), surge_front(snap, self.case.domain.l0, self.solver.re_n),
                                residual_height(snap, self.case.domain.l0)))
         if self.case.output.vtk:
-            from .vtk import write_pvd, write_vtu
+            from taichi_mps.io.vtk import write_pvd, write_vtu
             (self.out / "vtk").mkdir(exist_ok=True)
             write_vtu(self.out / "vtk" / f"{name}.vtu", snap)
             write_pvd(self.out / "vtk" / "particles.pvd",
@@ -314,10 +205,10 @@ class Runner:
         case, l0, D = self.case, self.case.domain.l0, self.case.domain.dim
         rows = [[f"{r[0]:.7g}", f"{r[1]:.6g}", f"{r[2]:.6g}", int(r[3]), f"{r[4]:.4e}", int(r[5]), int(r[6]),
                  int(r[7]), int(r[8]), f"{r[9]:.6g}", f"{r[10]:.6g}"] for r in self.stats_rows]
-        atomic_write_text(self.out / "stats.csv", _csv_text(STATS_COLUMNS, rows))
+        atomic_write_text(self.out / "stats.csv", csv_text(STATS_COLUMNS, rows))
         t_arr = np.array(self.rec_t, float)
         summary = self.summary_dict(final)
-        atomic_write_text(self.out / "front.csv", _csv_text(
+        atomic_write_text(self.out / "front.csv", csv_text(
             ["t", "front_x", "residual_height"],
             [[f"{t:.7g}", f"{x:.6g}", f"{h:.6g}"] for t, x, h in self.rec_front]))
         if self.probes and len(t_arr):
@@ -327,7 +218,7 @@ class Runner:
             head = ["t"] + [c for p in self.probes for c in (f"{p.name}_raw", f"{p.name}_filtered")]
             body = [[f"{t_arr[i]:.7g}"] + [f"{v:.6g}" for k in range(len(self.probes))
                                            for v in (pp[i, k], filt[i, k])] for i in range(len(t_arr))]
-            atomic_write_text(self.out / "probes.csv", _csv_text(head, body))
+            atomic_write_text(self.out / "probes.csv", csv_text(head, body))
             for k, p in enumerate(self.probes):
                 ip = int(np.argmax(filt[:, k]))
                 arr = arrival_time(t_arr, pd[:, k], case.arrival_distance)
@@ -340,11 +231,11 @@ class Runner:
             q = centred_difference(t_arr, vdown, case.output.discharge_window)
             qf = np.array(self.rec_fx)
             body = [[f"{t_arr[i]:.7g}", f"{q[i]:.6g}", f"{vdown[i]:.6g}", f"{qf[i]:.6g}"] for i in range(len(t_arr))]
-            atomic_write_text(self.out / "discharge.csv", _csv_text(["t", "Q", "V_down", "Q_flux"], body))
+            atomic_write_text(self.out / "discharge.csv", csv_text(["t", "Q", "V_down", "Q_flux"], body))
             v_flux = float(np.sum(qf * np.diff(np.concatenate([[0.0], t_arr]))))
             summary["discharge"] = dict(volume_down_end=float(vdown[-1]), volume_flux_integral=v_flux,
                                         volume_total=self.counts["n_fluid"] * l0 ** D)
-        atomic_write_text(self.out / "summary.json", json.dumps(_nan_to_null(summary), indent=2, default=_json_default,
+        atomic_write_text(self.out / "summary.json", json.dumps(nan_to_null(summary), indent=2, default=_json_default,
                                                                 allow_nan=False))
         return summary
 
@@ -370,7 +261,7 @@ class Runner:
 
     def loop(self, first_frame=True):
         import signal
-        from .solver import SimulationError
+        from taichi_mps.core.solver import SimulationError
         case, solver = self.case, self.solver
         self.t_loop = time.perf_counter()
         self.steps_at_start = solver.steps
@@ -454,7 +345,7 @@ def run_case(case: Case, out: Path, *, end_time=None, frames_every=None, force=F
 def resume_run(out: Path, *, end_time=None, log=print, render=None, checkpoint_every=None):
     """Continue the run in ``out`` from its checkpoint (dam motion, probe filters and every output
     included). Raises FileNotFoundError when there is no checkpoint."""
-    from .case import load_case
+    from taichi_mps.case import load_case
     out = Path(out)
     if not (out / CHECKPOINT).is_file():
         raise FileNotFoundError(f"{out}: no {CHECKPOINT} to resume from (run with --checkpoint-every S)")

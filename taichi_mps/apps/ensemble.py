@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import CaseError
-from .runner import atomic_write_text, load_summary
-from .sweep import sweep
+from taichi_mps.case import CaseError
+from taichi_mps.io.files import atomic_write_text, load_summary
+from taichi_mps.apps.sweep import sweep
 
 COLUMNS = ["T", "member", "status", "arrival_s", "first_peak_Pa"]
 
@@ -28,8 +28,8 @@ def run_ensemble(case_path, members, out, *, T_values=(), jitter=1e-6, probe=Non
     per member without); returns the rows of ensemble.csv."""
     if members < 1:
         raise CaseError(f"--members {members}: expected at least 1")
-    from .case import load_case
-    from .cli import parse_overrides
+    from taichi_mps.case import load_case
+    from taichi_mps.case import parse_overrides
     names = [p.name for p in load_case(case_path, parse_overrides(list(fixed))).probes]
     if not names:
         raise CaseError(f"{case_path}: the case has no probe, so an ensemble has no arrival or peak to tabulate")

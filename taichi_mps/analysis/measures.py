@@ -3,9 +3,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .kinds import FLUID
+from taichi_mps.core.kinds import FLUID
 
-DATA = Path(__file__).resolve().parent / "data"     # the validation tables, each with its source in its header
+DATA = Path(__file__).resolve().parents[1] / "data"     # the validation tables, each with its source in its header
 
 
 IMPACT_WINDOW = 0.25       # [s] the first impact peak: the largest filtered probe pressure within this after arrival

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .kinds import DUMMY
+from taichi_mps.core.kinds import DUMMY
 
 
 @ti.data_oriented

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import F32_MIN_TOL, Solver
-from .runner import load_summary
+from taichi_mps.case import F32_MIN_TOL, Solver
+from taichi_mps.io.files import load_summary
 
 L0S = (0.008, 0.004, 0.002, 0.001)
 TOLS = (1e-4, 1e-6, 1e-8)
@@ -52,8 +52,8 @@ def config_name(scene, l0, prec, tol):
 # ---------------------------------------------------------------------------------- one configuration
 def measure_dam_break(case, data):
     import taichi as ti
-    from .measures import dam_break_validation
-    from .solver import MPSSolver
+    from taichi_mps.analysis.measures import dam_break_validation
+    from taichi_mps.core.solver import MPSSolver
     t0 = time.perf_counter()
     s = MPSSolver(case)
     s.step()
@@ -76,7 +76,7 @@ def measure_dam_break(case, data):
 
 def measure_hydrostatic(case, end):
     import taichi as ti
-    from .solver import MPSSolver
+    from taichi_mps.core.solver import MPSSolver
     t0 = time.perf_counter()
     s = MPSSolver(case)
     o = s.step()
@@ -102,10 +102,10 @@ def measure_hydrostatic(case, end):
 
 def run_config(spec):
     """In a fresh process: initialise Taichi, run one configuration, return its result dict."""
-    from .backend import init_taichi
-    from .case import load_case
-    from .measures import load_validation
-    from .solver import SimulationError
+    from taichi_mps.core.backend import init_taichi
+    from taichi_mps.case import load_case
+    from taichi_mps.analysis.measures import load_validation
+    from taichi_mps.core.solver import SimulationError
     scene, l0, prec, tol = spec["scene"], spec["l0"], spec["precision"], spec["tol"]
     init_taichi("cpu", spec.get("threads", 1), prec)
     ov = {"domain.l0": l0, "solver.precision": prec, "solver.cg_tol": tol}
@@ -133,7 +133,7 @@ def _child(spec, runs_dir):
     name = config_name(spec["scene"], spec["l0"], spec["precision"], spec["tol"])
     path = Path(runs_dir) / f"{name}.json"
     log = Path(runs_dir) / f"{name}.log"
-    cmd = [sys.executable, "-m", "taichi_mps.study", json.dumps(spec), str(path)]
+    cmd = [sys.executable, "-m", "taichi_mps.apps.study", json.dumps(spec), str(path)]
     with open(log, "w") as f:
         rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     if rc != 0 or not path.is_file():
@@ -228,7 +228,7 @@ def write_accuracy(results, out, workers):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from .runner import atomic_write_text
+    from taichi_mps.io.files import atomic_write_text
     out.mkdir(parents=True, exist_ok=True)
     rows = sorted(results, key=lambda r: (r["scene"], -r["l0"], r["precision"], -r["tol"]))
     body = [",".join(CSV_COLUMNS)] + [",".join(_fmt(r.get(k)).replace(",", ";") for k in CSV_COLUMNS) for r in rows]
@@ -299,8 +299,8 @@ def write_accuracy(results, out, workers):
     return rows
 
 
-if __name__ == "__main__":        # one configuration: python -m taichi_mps.study SPEC_JSON RESULT_PATH
-    from .runner import atomic_write_text
+if __name__ == "__main__":        # one configuration: python -m taichi_mps.apps.study SPEC_JSON RESULT_PATH
+    from taichi_mps.io.files import atomic_write_text
     res = run_config(json.loads(sys.argv[1]))
     atomic_write_text(Path(sys.argv[2]), json.dumps(res, indent=2))
 
@@ -335,8 +335,8 @@ def _equiv_label(prec, tol, extra=(), threads=1):
 def gradual_measures(run_dir):
     """P1 arrival, the filtered P1 impact peak (as the report takes it) and the surge front on
     the floor at every snapshot between the first floor contact and the arrival at P1."""
-    from .measures import surge_front
-    from .report import Run, run_measures
+    from taichi_mps.analysis.measures import surge_front
+    from taichi_mps.analysis.report import Run, run_measures
     run = Run(Path(run_dir))
     m = run_measures(run)
     l0 = run.case.domain.l0
@@ -361,7 +361,7 @@ def gradual_measures(run_dir):
 def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
     """The gradual dam break (T = 0.2 s, l0 = 0.002) to EQUIV_END with the reference settings
     (f64, CG tol 1e-10) and with each candidate; writes EQUIVALENCE.md and equivalence.csv."""
-    from .sweep import is_finished, run_one
+    from taichi_mps.apps.sweep import is_finished, run_one
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     case = str((Path(cases_dir) / "gradual_dam_2d.toml").resolve())
@@ -400,7 +400,7 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
                          impact=c["impact"], impact_rel=abs(c["impact"] - ref["impact"]) / ref["impact"],
                          ok=bool(front <= 0.01 and abs(c["arrival"] - ref["arrival"]) <= 0.01 * ref["arrival"]
                                  and abs(c["impact"] - ref["impact"]) <= 0.05 * ref["impact"])))
-    from .runner import atomic_write_text
+    from taichi_mps.io.files import atomic_write_text
     out_dir.mkdir(parents=True, exist_ok=True)
     cols = ["precision", "tol", "extra", "front_max_rel", "n_fronts", "front_1pct_until", "arrival", "arrival_rel", "wetted", "wetted_rel", "impact",
             "impact_rel", "ok"]
@@ -521,12 +521,12 @@ def stability_row(run_dir, name, what, result):
 
 
 def _l0_of(run_dir):
-    from .case import load_case
+    from taichi_mps.case import load_case
     return load_case(Path(run_dir) / "case.toml").domain.l0
 
 
 def run_stability(cases_dir, runs_dir, out_dir, workers=2, only=None, log=print):
-    from .sweep import run_one
+    from taichi_mps.apps.sweep import run_one
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     specs = []
@@ -544,7 +544,7 @@ def run_stability(cases_dir, runs_dir, out_dir, workers=2, only=None, log=print)
         else:
             todo.append(sp)
     log(f"stability study: {len(specs)} cases, {len(todo)} to run")
-    from .runner import atomic_write_text
+    from taichi_mps.io.files import atomic_write_text
     with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
         futs = {ex.submit(run_one, sp): sp for sp in todo}
         for f in as_completed(futs):
@@ -561,7 +561,7 @@ def write_stability(rows, out):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from .runner import atomic_write_text
+    from taichi_mps.io.files import atomic_write_text
     out.mkdir(parents=True, exist_ok=True)
     cols = ["case", "outcome", "t_end", "steps", "courant_max", "u_end", "p_abs_max", "lost", "escaped", "volume_error",
             "wall_s", "message"]

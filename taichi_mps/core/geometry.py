@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .case import Case
-from .kinds import DUMMY, FLUID, WALL
+from taichi_mps.case import Case
+from taichi_mps.core.kinds import DUMMY, FLUID, WALL
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Headless Taichi renderer for 3D particle states: shaded spheres with a per-pixel z-buffer.
 
 No window, no ti.GUI and no matplotlib plotting (matplotlib only samples the colormap once,
-as in :mod:`taichi_mps.render`). ``ti.init`` is never called here: the application
+as in :mod:`taichi_mps.render.frames`). ``ti.init`` is never called here: the application
 initialises Taichi once per process before creating a :class:`Renderer3D`.
 
 Algorithm (one frame)
@@ -37,7 +37,7 @@ Algorithm (one frame)
    the colormap colour of its value for FLUID, light grey for WALL, orange-brown for dam
    particles. Empty pixels are white.
 4. Host: the colour bar band (colour bar, min/max labels with unit, ``t = ... s``) is drawn
-   below the plot area with the 5x7 bitmap font of :mod:`taichi_mps.render`.
+   below the plot area with the 5x7 bitmap font of :mod:`taichi_mps.render.frames`.
 
 Wall culling (``cull_walls=True``, the default): a WALL particle (dam plate included) is not
 drawn when it lies beyond a face of the tank box ``tank_min .. tank_max`` on the camera's
@@ -68,8 +68,8 @@ import tempfile
 import numpy as np
 import taichi as ti
 
-from .kinds import DUMMY, WALL
-from .render import _as_colormap, disc_bounds, draw_time, make_band, particle_arrays
+from taichi_mps.core.kinds import DUMMY, WALL
+from taichi_mps.render.frames import _as_colormap, disc_bounds, draw_time, make_band, particle_arrays
 
 __all__ = ["Renderer3D"]
 

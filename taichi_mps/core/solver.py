@@ -18,13 +18,13 @@ import time
 import numpy as np
 import taichi as ti
 
-from .case import F32_MIN_TOL, Case, CaseError
-from .dam import DamMotion
-from .geometry import Particles, build_particles, hydrostatic_pressure
-from .grid import NeighbourGrid, default_capacity
-from .kinds import DUMMY, FLUID, WALL
-from .operators import gradient_constant, lambda0_lattice, max_lattice_neighbours, n0_lattice, w_ti
-from .pcg import PCG
+from taichi_mps.case import F32_MIN_TOL, Case, CaseError
+from taichi_mps.core.dam import DamMotion
+from taichi_mps.core.geometry import Particles, build_particles, hydrostatic_pressure
+from taichi_mps.core.grid import NeighbourGrid, default_capacity
+from taichi_mps.core.kinds import DUMMY, FLUID, WALL
+from taichi_mps.core.operators import gradient_constant, lambda0_lattice, max_lattice_neighbours, n0_lattice, w_ti
+from taichi_mps.core.pcg import PCG
 
 # layout of the per-step measures field
 (S_UMAX, S_NSURF, S_NFLUID, S_ESCAPED, S_NAN_IDX, S_NAN_STAGE, S_NDOWN, S_FLUX, S_NROWS, S_DISP, S_NACTIVE,
@@ -54,7 +54,7 @@ class MPSSolver:
     def __init__(self, case: Case, particles: Particles | None = None, serial: bool | None = None):
         if ti.lang.impl.get_runtime().prog is None:
             # nothing started Taichi yet: the CPU in the case's precision (taichi_mps.init chooses another)
-            from .backend import init_taichi
+            from taichi_mps.core.backend import init_taichi
             init_taichi("cpu", None, case.solver.precision)
         self.case = case
         d, m, fl = case.domain, case.model, case.fluid
