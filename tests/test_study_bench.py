@@ -124,3 +124,10 @@ def test_array_override_sets_an_entry_and_names_a_bad_index():
     assert c.water[0].max == [0.1, 0.3]
     with pytest.raises(CaseError, match=r"water.2.max: expected water.N.KEY with N < 1"):
         load_case(CASES / "gradual_dam_2d.toml", {"water.2.max": [0.1, 0.3]})
+
+
+def test_every_stability_case_has_a_label_in_words():
+    # the figure's rows: no code identifiers (underscores) and no two rows alike
+    labels = [study.stability_label(c[0]) for c in study.STABILITY_CASES]
+    assert all("_" not in lb for lb in labels), labels
+    assert len(set(labels)) == len(labels)

@@ -152,3 +152,10 @@ def test_ensemble_refuses_an_unknown_probe_before_any_run(tmp_path, capsys):
     assert code == 2
     assert "--probe nope: the case has no probe of that name (it has P1, " in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_job_launcher_runs_every_item_once_on_local_workers():
+    from taichi_mps.apps.jobs import each_completed
+    got = list(each_completed(lambda x: x * x, [1, 2, 3, 4], workers=2))
+    assert sorted(got) == [(1, 1), (2, 4), (3, 9), (4, 16)]
+    assert list(each_completed(lambda x: x, [], workers=2)) == []

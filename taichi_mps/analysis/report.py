@@ -13,6 +13,7 @@ import numpy as np
 
 from taichi_mps.case import load_case
 from taichi_mps.core.kinds import FLUID
+from taichi_mps.render.frames import PRESSURE_COLORMAP
 from taichi_mps.analysis.measures import IMPACT_WINDOW, first_impact, surge_front
 from taichi_mps.io.files import load_summary
 from taichi_mps.analysis.signals import moving_average_t
@@ -162,12 +163,14 @@ def draw_particles(ax, snap, run: Run, title):
     ms = max(0.3, 0.8 * (0.002 / run.l0) ** -1)
     ax.scatter(x[wall, 0], x[wall, 1], s=ms, c="0.6", marker="s", linewidths=0, rasterized=True)
     ax.scatter(x[dam, 0], x[dam, 1], s=ms, c="#8c564b", marker="s", linewidths=0, rasterized=True)
-    sc = ax.scatter(x[fl, 0], x[fl, 1], s=ms, c=p[fl], cmap="jet", vmin=run.case.output.pressure_min,
+    sc = ax.scatter(x[fl, 0], x[fl, 1], s=ms, c=p[fl], cmap=PRESSURE_COLORMAP, vmin=run.case.output.pressure_min,
                     vmax=run.case.output.pressure_max, linewidths=0, rasterized=True)
     ax.set_xlim(-0.01, 0.41)
     ax.set_ylim(-0.01, 0.26)
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x [m]", fontsize=8)
+    ax.set_ylabel("y [m]", fontsize=8)
     ax.tick_params(labelsize=7)
     return sc
 

@@ -3,7 +3,6 @@
 import json
 import os
 import resource
-import subprocess
 import sys
 import tempfile
 import time
@@ -12,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from taichi_mps.case import F32_MIN_TOL, Solver
+from taichi_mps.apps.jobs import python_command, run_captured
 
 # the suite: (name, case file under the cases directory, overrides, warm-up steps, measured steps)
 SUITE = [
@@ -88,13 +88,13 @@ def print_bench(r):
 
 # ---------------------------------------------------------------------------------- the suite
 def _child(case_path, sets, warmup, steps, threads, arch, json_path, env=None):
-    cmd = [sys.executable, "-m", "taichi_mps", "bench", str(case_path), "--arch", arch,
-           "--warmup", str(warmup), "--steps", str(warmup + steps), "--json", str(json_path)]
+    cmd = python_command("bench", case_path, "--arch", arch, "--warmup", warmup, "--steps", warmup + steps,
+                         "--json", json_path)
     if threads:
         cmd += ["--threads", str(threads)]
     for s in sets:
         cmd += ["--set", s]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    p = run_captured(cmd, env=env)
     if p.returncode != 0:
         tail = (p.stderr or p.stdout).strip().splitlines()[-3:]
         raise RuntimeError(f"{' '.join(cmd)} exited with {p.returncode}: {' / '.join(tail)}")

@@ -6,7 +6,6 @@ the floor with at least 3 fluid neighbours within re_n, and the residual height,
 fluid within 2 l0 of the back wall x = 0), ``snapshots/NNNNNN.npz``, ``frames/NNNNNN.png`` and
 ``summary.json``.
 """
-import csv
 import json
 import math
 import os
@@ -17,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from taichi_mps.case import Case, case_to_toml
-from taichi_mps.io.files import (OutputExistsError, atomic_savez, atomic_write_text, csv_text, load_summary,
-                                 nan_to_null, prepare_out_dir, remove_stale_temporaries)
+from taichi_mps.io.files import (atomic_savez, atomic_write_text, csv_text, nan_to_null, prepare_out_dir,
+                                 remove_stale_temporaries)
 from taichi_mps.analysis.signals import arrival_time, centred_difference, moving_average_t
 from taichi_mps.analysis.measures import first_impact, residual_height, surge_front
 

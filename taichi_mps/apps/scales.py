@@ -14,7 +14,7 @@ high), released at t = 0 and run to t sqrt(g/H) = 8 with the case defaults (adap
 import csv
 import json
 import math
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from taichi_mps.apps.jobs import each_completed
 from pathlib import Path
 
 import numpy as np
@@ -124,17 +124,13 @@ def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True
     done = {sp["name"]: sp for sp in specs if (runs_dir / f"{sp['name']}.result.json").is_file()}
     todo = [sp for sp in specs if sp["name"] not in done]
     log(f"scale matrix: {len(specs)} runs, {len(todo)} to run")
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
-        futs = {ex.submit(run_one, sp): sp for sp in todo}
-        for f in as_completed(futs):
-            sp = futs[f]
-            res = f.result()
-            # a run that ended (to its end, or stopped by a guard) is a result; one that was killed from
-            # outside left a 'running' summary and its checkpoint, and resumes next time
-            summ = Path(sp["dir"]) / "summary.json"
-            if summ.is_file() and json.loads(summ.read_text()).get("status") in ("completed", "failed"):
-                atomic_write_text(runs_dir / f"{sp['name']}.result.json", json.dumps(res, indent=2))
-            log(f"  {sp['name']}: {res['status']} in {res['wall_time_s']:.0f} s")
+    for sp, res in each_completed(run_one, todo, workers=workers):
+        # a run that ended (to its end, or stopped by a guard) is a result; one that was killed from
+        # outside left a 'running' summary and its checkpoint, and resumes next time
+        summ = Path(sp["dir"]) / "summary.json"
+        if summ.is_file() and json.loads(summ.read_text()).get("status") in ("completed", "failed"):
+            atomic_write_text(runs_dir / f"{sp['name']}.result.json", json.dumps(res, indent=2))
+        log(f"  {sp['name']}: {res['status']} in {res['wall_time_s']:.0f} s")
     rows = []
     for sp in specs:
         if (runs_dir / f"{sp['name']}.result.json").is_file():

@@ -12,16 +12,14 @@ done, so an interrupted study resumes. The measured scenes:
 """
 import json
 import math
-import os
-import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
 from taichi_mps.case import F32_MIN_TOL, Solver
+from taichi_mps.apps.jobs import each_completed, run_logged
 from taichi_mps.io.files import load_summary
 
 L0S = (0.008, 0.004, 0.002, 0.001)
@@ -133,9 +131,7 @@ def _child(spec, runs_dir):
     name = config_name(spec["scene"], spec["l0"], spec["precision"], spec["tol"])
     path = Path(runs_dir) / f"{name}.json"
     log = Path(runs_dir) / f"{name}.log"
-    cmd = [sys.executable, "-m", "taichi_mps.apps.study", json.dumps(spec), str(path)]
-    with open(log, "w") as f:
-        rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    rc = run_logged([sys.executable, "-m", "taichi_mps.apps.study", json.dumps(spec), path], log, header=False)
     if rc != 0 or not path.is_file():
         tail = [ln for ln in log.read_text().splitlines() if ln.strip()][-1:]
         return dict(name=name, status="failed", message=f"exit code {rc}: {' '.join(tail)}")
@@ -156,10 +152,7 @@ def run_accuracy(cases_dir, data_dir, runs_dir, out_dir, workers=1, configs=None
     # coarse resolutions first, so an interrupted study has whole resolutions done; at each
     # resolution the dam breaks (shorter) before the still tanks
     todo.sort(key=lambda s: (-s["l0"], s["scene"] != "dam_break"))
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
-        futs = {ex.submit(_child, s, runs_dir): s for s in todo}
-        for f in as_completed(futs):
-            r = f.result()
+    for _, r in each_completed(lambda s: _child(s, runs_dir), todo, workers=workers):
             log(f"  {r['name']}: {r['status']}" + (f" in {r['wall_s']:.0f} s" if "wall_s" in r else "")
                 + (f" ({r['message']})" if r.get("message") else ""))
     results = [json.loads((runs_dir / f"{config_name(*c)}.json").read_text()) for c in configs
@@ -171,6 +164,17 @@ def run_accuracy(cases_dir, data_dir, runs_dir, out_dir, workers=1, configs=None
 CSV_COLUMNS = ["scene", "l0", "precision", "tol", "status", "n_total", "steps", "wall_s", "first_step_s",
                "loop_s", "front_mm_mean", "front_mm_max", "front_mps_mean", "front_mps_max", "height_max",
                "floor_p_err", "p_noise", "message"]
+
+
+def _plain_log_ticks(ax):
+    """Log axes labelled in plain numbers (0.02, 5, 20), at the decades and at 2 and 5 times them,
+    instead of matplotlib's overlapping 2x10^0 labels."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    for axis, subs in ((ax.xaxis, (1.0, 2.0, 5.0)), (ax.yaxis, (1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0))):
+        axis.set_major_locator(LogLocator(base=10, subs=subs))
+        axis.set_major_formatter(plain)
+        axis.set_minor_formatter(NullFormatter())
 
 
 def pareto(times, errors):
@@ -253,6 +257,7 @@ def write_accuracy(results, out, workers):
         ax.set_ylabel("relative error")
         ax.set_title(title, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
+        _plain_log_ticks(ax)
     from matplotlib.lines import Line2D
     handles = [Line2D([], [], color=c, marker="o", ls="", label=f"l0 = {l0:g}") for l0, c in colours.items()]
     handles += [Line2D([], [], color="k", marker=m, ls="", label=f"{p}, tol {t:g}") for (p, t), m in markers.items()]
@@ -373,9 +378,8 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
             specs.append(dict(name=name, values={}, dir=str(runs_dir / name), case=case, threads=threads, arch="cpu",
                               end_time=EQUIV_END, no_frames=True, sets=sets + list(extra)))
     log(f"equivalence: {len(specs)} runs to do")
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
-        for r in ex.map(run_one, specs):
-            log(f"  {r['name']}: {r['status']}" + (f" ({r.get('error')})" if r["status"] != "completed" else ""))
+    for _, r in each_completed(run_one, specs, workers=workers):
+        log(f"  {r['name']}: {r['status']}" + (f" ({r.get('error')})" if r["status"] != "completed" else ""))
     ref = gradual_measures(runs_dir / _equiv_name(*EQUIV_REFERENCE))
     rows = []
     for cand in EQUIV_CANDIDATES:
@@ -545,16 +549,30 @@ def run_stability(cases_dir, runs_dir, out_dir, workers=2, only=None, log=print)
             todo.append(sp)
     log(f"stability study: {len(specs)} cases, {len(todo)} to run")
     from taichi_mps.io.files import atomic_write_text
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
-        futs = {ex.submit(run_one, sp): sp for sp in todo}
-        for f in as_completed(futs):
-            r = f.result()
-            atomic_write_text(runs_dir / f"{r['name']}.result.json", json.dumps(r, indent=2))
-            done[r["name"]] = r
-            log(f"  {r['name']}: {r['status']} in {r['wall_time_s']:.0f} s")
+    for _, r in each_completed(run_one, todo, workers=workers):
+        atomic_write_text(runs_dir / f"{r['name']}.result.json", json.dumps(r, indent=2))
+        done[r["name"]] = r
+        log(f"  {r['name']}: {r['status']} in {r['wall_time_s']:.0f} s")
     rows = [stability_row(runs_dir / sp["name"], sp["name"], sp["what"], done[sp["name"]]) for sp in specs]
     write_stability(rows, out_dir)
     return rows
+
+
+_STABILITY_LABELS = {"dt_cap_2e-3": "adaptive dt, cap 2e-3 s", "fixed_dt_courant_limit": "fixed dt 2e-4 s",
+                     "nu_0.01_fixed_dt": "ν = 0.01 m²/s, fixed dt", "column_0.38": "0.38 m column",
+                     "layer_3_particles": "layer 3 particles thick", "splash_out_of_the_top": "splash, closed top",
+                     "rest_10s": "10 s at rest, l0 = 0.008", "rest_10s_l0.004": "10 s at rest, l0 = 0.004",
+                     "precision_f32": "f32", "precision_f64": "f64"}
+
+
+def stability_label(name):
+    """A stability case's name in words, for the figure's rows."""
+    if name in _STABILITY_LABELS:
+        return _STABILITY_LABELS[name]
+    key, _, value = name.partition("_")
+    words = {"courant": "adaptive dt, Courant {}", "T": "dam withdrawn over {} s", "gamma": "γ = {}",
+             "nu": "ν = {} m²/s"}
+    return words[key].format(value) if key in words else name
 
 
 def write_stability(rows, out):
@@ -601,12 +619,18 @@ def write_stability(rows, out):
         fig.savefig(out / "rest_10s.png", dpi=90)
         plt.close(fig)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    names = [r["case"] for r in rows]
+    names = [stability_label(r["case"]) for r in rows]
     colours = ["tab:green" if r["outcome"] == "stable" else ("tab:orange" if r["outcome"] == "stopped" else "tab:red")
                for r in rows]
     axes[0].barh(names, [r["p_abs_max"] if math.isfinite(r["p_abs_max"]) else 0 for r in rows], color=colours)
     axes[0].set_xscale("log")
     axes[0].set_xlabel("largest |p| [Pa] (green stable, orange stopped, red diverged or unstable)")
+    for k, r in enumerate(rows):
+        if not (isinstance(r["steps"], (int, float)) and r["steps"] > 0):
+            # refused before its first step: no bar, say so in the row
+            for ax in axes:
+                ax.text(0.02, k, "refused before any work (message in STABILITY.md)", transform=ax.get_yaxis_transform(),
+                        va="center", fontsize=7, color="tab:orange")
     axes[1].barh(names, [abs(100 * r["volume_error"]) if math.isfinite(r["volume_error"]) else 0 for r in rows],
                  color=colours)
     axes[1].set_xlabel("|volume error| [%]")

@@ -8,14 +8,12 @@ processes by default, or to an existing Dask distributed cluster (``--scheduler 
 """
 import itertools
 import json
-import os
-import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed as local_completed
 from pathlib import Path
 
 from taichi_mps.case import CaseError, load_case
+from taichi_mps.apps.jobs import each_completed, python_command, run_logged
 
 LOG_TAIL = 2000
 
@@ -87,9 +85,9 @@ def run_one(spec):
     if spec.get("checkpoint_every"):
         common += ["--checkpoint-every", str(spec["checkpoint_every"])]
     if (run_dir / "checkpoint.npz").is_file() and _same_case(run_dir, spec):
-        cmd = [py, "-m", "taichi_mps", "resume", str(run_dir)] + common    # continue an unfinished run
+        cmd = python_command("resume", run_dir, *common, python=py)    # continue an unfinished run
     else:
-        cmd = [py, "-m", "taichi_mps", "run", spec["case"], "--out", str(run_dir)] + common
+        cmd = python_command("run", spec["case"], "--out", run_dir, *common, python=py)
         if spec.get("no_frames"):
             cmd.append("--no-frames")
         for s in spec["sets"]:
@@ -97,12 +95,7 @@ def run_one(spec):
         if run_dir.exists() and any(run_dir.iterdir()):
             cmd.append("--force")           # a failed earlier attempt without a checkpoint
     t0 = time.perf_counter()
-    env = dict(os.environ)
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    with open(log_path, "w") as log:
-        log.write(" ".join(cmd) + "\n")
-        log.flush()
-        rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+    rc = run_logged(cmd, log_path)
     wall = time.perf_counter() - t0
     tail = log_path.read_text()[-LOG_TAIL:]
     res = dict(name=spec["name"], values=spec["values"], dir=str(run_dir), returncode=rc, wall_time_s=wall,
@@ -143,27 +136,17 @@ def sweep(case_path, params, out, *, workers=1, scheduler=None, threads=1, arch=
     t0 = time.perf_counter()
     if todo and scheduler:
         try:
-            from distributed import Client, as_completed
+            import distributed  # noqa: F401
         except ImportError:
             raise CaseError("--scheduler needs Dask distributed: pip install 'taichi-mps[cluster]'") from None
-        client = scheduler if not isinstance(scheduler, str) else Client(scheduler)
-        try:
-            futs = client.map(run_one, todo, pure=False, key=[f"taichi-mps-{t['name']}" for t in todo])
-            for f in as_completed(futs):
-                try:
-                    res = f.result()
-                except Exception as e:  # noqa: BLE001 - a lost worker is a failed run, not a failed sweep
-                    spec = todo[futs.index(f)]
-                    res = dict(name=spec["name"], values=spec["values"], dir=spec["dir"], status="failed",
-                               returncode=-1, error=f"{type(e).__name__}: {e}", log="")
-                report(res)
-        finally:
-            if isinstance(scheduler, str):
-                client.close()
-    elif todo:
-        with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
-            for f in local_completed([ex.submit(run_one, t) for t in todo]):
-                report(f.result())
+
+    def lost(spec, e):
+        return dict(name=spec["name"], values=spec["values"], dir=spec["dir"], status="failed",
+                    returncode=-1, error=f"{type(e).__name__}: {e}", log="")
+
+    for _, res in each_completed(run_one, todo, workers=workers, scheduler=scheduler,
+                                 keys=[f"taichi-mps-{t['name']}" for t in todo], on_error=lost):
+        report(res)
     _write_index(out, runs, results, wall=time.perf_counter() - t0)
     return sorted(results, key=lambda r: [x["name"] for x in runs].index(r["name"]))
 

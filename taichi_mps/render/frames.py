@@ -148,6 +148,11 @@ def _fmt_value(v: float) -> str:
     return f"{float(v) + 0.0:.6g}"
 
 
+PRESSURE_COLORMAP = "viridis"
+"""The one colour map of pressure in frames and figures: perceptually uniform (equal steps of pressure
+look like equal steps of colour), readable in grey and by colour-blind readers, unlike jet."""
+
+
 def _as_colormap(colormap):
     import matplotlib
 
@@ -277,7 +282,7 @@ class Renderer:
     _C_WALL, _C_DUMMY, _C_DAM, _C_BG = 256, 257, 258, 259
 
     def __init__(self, view_min, view_max, p_min, p_max, particle_radius, max_particles,
-                 width_px=800, colormap="viridis"):
+                 width_px=800, colormap=PRESSURE_COLORMAP):
         vmin = np.asarray(view_min, dtype=np.float64).reshape(-1)
         vmax = np.asarray(view_max, dtype=np.float64).reshape(-1)
         if vmin.size < 2 or vmax.size < 2:

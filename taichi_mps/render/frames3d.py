@@ -69,7 +69,7 @@ import numpy as np
 import taichi as ti
 
 from taichi_mps.core.kinds import DUMMY, WALL
-from taichi_mps.render.frames import _as_colormap, disc_bounds, draw_time, make_band, particle_arrays
+from taichi_mps.render.frames import PRESSURE_COLORMAP, _as_colormap, disc_bounds, draw_time, make_band, particle_arrays
 
 __all__ = ["Renderer3D"]
 
@@ -154,7 +154,7 @@ class Renderer3D:
     _C_WALL, _C_DAM = 256, 257
 
     def __init__(self, box_min, box_max, view, vmin, vmax, label, particle_radius,
-                 max_particles, width_px=800, colormap="viridis", azimuth_deg=35.0,
+                 max_particles, width_px=800, colormap=PRESSURE_COLORMAP, azimuth_deg=35.0,
                  elevation_deg=25.0, distance_factor=1.0, fov_deg=30.0, cull_walls=True,
                  tank_min=None, tank_max=None):
         bmin, bmax = _vec3("box_min", box_min), _vec3("box_max", box_max)
