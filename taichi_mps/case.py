@@ -120,7 +120,7 @@ class Model:
                                    "max(n* - n0, 0) next to it")
     wall_unknowns: str = _opt("fluid", choices=("fluid", "bulk"),
                               doc="which wall particles get a pressure unknown (if not on the surface): "
-                                  "'fluid' = a fluid neighbour within max(re_n, re_lap) (SPEC); 'bulk' = a "
+                                  "'fluid' = a fluid neighbour within max(re_n, re_lap) (the paper's); 'bulk' = a "
                                   "fluid neighbour there that is not on the free surface, so spray or a "
                                   "film of surface particles alone leaves the wall at P = 0")
     free_surface: str = _opt("flag", choices=("flag", "spp"),
@@ -139,10 +139,10 @@ class Model:
                                         doc="beta: the PPE's velocity source is div u* - (1 - beta) e, e the divergence "
                                             "of the corrected velocity at the corrected positions of the last step: a "
                                             "step removes the fraction beta of what the last one left and all that "
-                                            "arises since; 1 = SPEC (div u*)")
+                                            "arises since; 1 = eq. 7 as written (div u*)")
     negative_pressure: str = _opt("zero", choices=("clip", "zero"),
                                   doc="'clip': negative pressures of the PPE solution are clipped to 0 in the "
-                                      "gradient (SPEC); 'zero': unknowns whose solved P < 0 are set to P = 0 "
+                                      "gradient (the paper's); 'zero': unknowns whose solved P < 0 are set to P = 0 "
                                       "(Dirichlet) and the PPE re-solved, so the gradient uses the PPE's solution")
     sound_speed_factor: float = _opt(10.0, lo=0.0,
                                      doc="quasi-compressibility: the PPE becomes -lap P + (P - P^n)/(c dt)^2 = the "
@@ -216,7 +216,7 @@ class Probe:
     name: str = _opt(REQUIRED, doc="probe name (column prefix in probes.csv)")
     position: list = _opt(REQUIRED, doc="probe point [m]")
     size: float = _opt(0.0, lo=0.0, doc="sensor diameter [m]: 0 = the kernel-weighted mean pressure within re_n of "
-                                         "the point (SPEC); > 0 = the mean pressure over the wall face the sensor "
+                                         "the point (the paper's); > 0 = the mean pressure over the wall face the sensor "
                                          "covers (a segment in 2D, a disc in 3D), the point on a tank face")
 
 

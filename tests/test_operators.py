@@ -269,7 +269,7 @@ def test_predictor_viscosity_against_a_brute_force_sum(walls):
 
 @pytest.mark.parametrize("rule", ["fluid", "bulk"])
 def test_wall_unknowns_against_a_brute_force_rule(rule):
-    """Which particles get a PPE row (SPEC §3.5): fluid off the surface, and wall particles off the
+    """Which particles get a PPE row (eq. 7): fluid off the surface, and wall particles off the
     surface with a fluid neighbour within max(re_n, re_lap) ('fluid') or with one that is itself
     off the surface ('bulk'). A block at the floor and one drop of spray next to the right wall:
     the drop makes wall rows under 'fluid' only. Exact: the same sets by brute force."""

@@ -1,4 +1,4 @@
-"""Measures of a snapshot against the validation data (SPEC §6)."""
+"""Measures of a snapshot against the validation data."""
 from pathlib import Path
 
 import numpy as np

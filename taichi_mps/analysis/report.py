@@ -2,7 +2,7 @@
 
 Input: a sweep directory whose runs differ in ``dam.T`` (``taichi-mps sweep CASE --param
 dam.T=...``). Everything written is a function of the run outputs only, so the same sweep
-always gives the same files. The claims of the paper (SPEC §5) are checked from data; nothing
+always gives the same files. The claims of the paper are checked from data; nothing
 is adjusted to match.
 """
 import csv
@@ -457,7 +457,7 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None):
             L.append(f"| {T:g} | {n} | {am:.4f} | {asd:.4f} | {100 * asd / am:.2f} % | {pm:.0f} | {psd:.0f} | "
                      f"{100 * psd / pm:.1f} % | {psd / math.sqrt(n):.0f} |")
         L.append("")
-    L.append("## The paper's claims (SPEC §5)\n")
+    L.append("## The paper's claims\n")
     pending = len(done_rows) < len(rows)
 
     def _yes(ok):
@@ -532,7 +532,7 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None):
              f"within {IMPACT_WINDOW:g} s of the arrival at P1 (Fig. 8b uses it); the largest over the whole run, "
              "often from later sloshing, is listed beside it. Floor probes F1–F7 lie on the floor at x = 0.12 … 0.30 m. "
              "Probe pressure is the kernel-weighted mean of fluid and wall pressures within re_n, filtered by a "
-             "centred 2 ms moving average (SPEC §4).\n")
+             "centred 2 ms moving average.\n")
     return "\n".join(L) + "\n"
 
 
@@ -542,7 +542,7 @@ def _dam_crest(s):
 
 
 def _downstream_front(s, run):
-    """Surge front (SPEC §6) among the fluid particles downstream of the dam's face."""
+    """Surge front (docs/studies.md) among the fluid particles downstream of the dam's face."""
     x_face = run.case.dam_face_x
     sub = dict(s)
     sub["active"] = s["active"] & (s["x"][:, 0] > x_face)

@@ -213,7 +213,7 @@ def _report_md(runs, rows, comp, files):
                      f"{c['arrival_diff_pct']:+.1f} % | {c['impact_2d_Pa']:.0f} | {c['impact_3d_Pa']:.0f} | "
                      f"{c['impact_diff_pct']:+.1f} % |")
         L.append("")
-    L += ["## The paper's statements (SPEC §5, Figs. 10-11) and what the runs give", ""]
+    L += ["## The paper's statements (Figs. 10-11) and what the runs give", ""]
     two = [m for r, m in zip(runs, rows) if r.completed and len(m["peaks"]) >= 2]
     done = [m for r, m in zip(runs, rows) if r.completed]
     L.append(f"- *Two peaks before the reflected wave (run-up impact, then fall-back):* {len(two)} of {len(done)} "

@@ -1,4 +1,4 @@
-"""Prescribed withdrawal of the dam plate (paper eq. 9, SPEC §4)."""
+"""Prescribed withdrawal of the dam plate (paper eq. 9)."""
 from __future__ import annotations
 
 

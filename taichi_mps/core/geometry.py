@@ -1,4 +1,4 @@
-"""Initial particles from the case's blocks (SPEC §1, §4).
+"""Initial particles from the case's blocks.
 
 Tank: inner box [0, L] x [0, H] (x [0, W] in 3D), open top; its walls are `wall_layers` WALL
 layers facing the fluid with `dummy_layers` DUMMY layers behind. Water blocks are filled with

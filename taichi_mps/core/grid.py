@@ -1,4 +1,4 @@
-"""Uniform-grid binning by a stable counting sort, and the per-step neighbour list (SPEC §3.1)."""
+"""Uniform-grid binning by a stable counting sort, and the per-step neighbour list (docs/model.md, The equations, step 1)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Particle kinds (SPEC §1)."""
+"""Particle kinds."""
 
 FLUID = 0  #: moves with the flow, pressure solved unless on the free surface
 WALL = 1   #: first boundary layers facing the fluid, pressure solved

@@ -1,4 +1,4 @@
-"""MPS kernel and the lattice constants n0 and lambda0 (paper eqs. 3, 5, 6; SPEC §2).
+"""MPS kernel and the lattice constants n0 and lambda0 (paper eqs. 3, 5, 6).
 
 The per-pair Taichi functions live here too so that every operator shares one kernel
 definition. The neighbour sums themselves are in :mod:`taichi_mps.core.solver`.

@@ -1,4 +1,4 @@
-"""Preconditioned conjugate gradient in Taichi for the sign-flipped PPE (SPEC §3.5).
+"""Preconditioned conjugate gradient in Taichi for the sign-flipped PPE (eq. 7).
 
 The matrix is stored row by row in one pair of flat arrays (``col``, ``val``): row r owns the
 segment [beg[r], uend[r]), holds its off-diagonal entries with col < r ("lower") at

@@ -1,4 +1,4 @@
-"""One semi-implicit MPS time step (SPEC §3) on Taichi fields.
+"""One semi-implicit MPS time step (docs/model.md, The equations) on Taichi fields.
 
 ``MPSSolver.step()`` reads like the algorithm:
 
@@ -91,7 +91,7 @@ class MPSSolver:
                             f"(fluid.nu = {fl.nu} at l0 = {d.l0}); lower time.dt below that or set "
                             f"time.adaptive = true (dt then stays below {VISCOUS_SAFETY:g} x that limit)")
 
-        # ---- constants (lattice sums, SPEC §2)
+        # ---- constants (lattice sums, eqs. 3 and 6)
         self.re_n = m.re_n * d.l0
         self.re_lap = m.re_lap * d.l0
         self.n0 = n0_lattice(D, m.re_n, 1.0)
@@ -387,7 +387,7 @@ class MPSSolver:
 
     @ti.kernel
     def _density_surface(self):
-        """n*, div u*, |F| and free-surface flags at r* (SPEC §3.3-3.4): surface if n* < 0.8 n0, or
+        """n*, div u*, |F| and free-surface flags at r* (eq. 8): surface if n* < 0.8 n0, or
         n* < 0.97 n0 and |F| > alpha (eq. 8), or fewer than surface_count x the lattice's neighbours
         within re_n (a close pair alone lifts n* of a spray particle above 0.8 n0)."""
         ti.loop_config(serialize=self.serial)
@@ -867,7 +867,7 @@ class MPSSolver:
 
     @ti.kernel
     def _probes(self):
-        """Probe pressure = kernel-weighted mean of fluid and wall pressures within re_n (SPEC §4);
+        """Probe pressure = kernel-weighted mean of fluid and wall pressures within re_n;
         the nearest-fluid distance = distance to the nearest fluid particle off the free surface (arrival), searched in the probe's and
         the adjacent grid cells (1e30 when none is there: nearer than a cell size, >= re + skin)."""
         ti.loop_config(serialize=True)
