@@ -59,11 +59,20 @@ def test_n0_3d_equal_hand_lattice_sum():
     assert n0_lattice(3, 2.1) == pytest.approx(n0, rel=1e-14)
 
 
-@pytest.fixture(scope="module")
-def block_solver():
+# (precision, relative tolerance of a lattice sum): f64 round-off; f32 has 24 bits, and the sums
+# take 12-20 terms of order 1, so 1e-5 relative; the Laplacian of r^2 differences values of order
+# (0.3 m)^2 over l0 = 0.01 m, which costs f32 more digits (measured 1.4e-4; 5e-4)
+PRECISIONS = {"f64": dict(n=1e-12, lap=1e-9), "f32": dict(n=1e-5, lap=5e-4)}
+
+
+@pytest.fixture(scope="module", params=sorted(PRECISIONS))
+def block_solver(request):
     # a 0.2 x 0.2 block well inside the tank: interior particles have full lattice supports
-    case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01)
-    return MPSSolver(case)
+    case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, solver__precision=request.param,
+                      solver__cg_tol=1e-10 if request.param == "f64" else 1e-6)
+    s = MPSSolver(case)
+    s.tol = PRECISIONS[request.param]
+    return s
 
 
 def interior(s, margin):
@@ -77,7 +86,7 @@ def test_number_density_of_interior_particle_is_n0(block_solver):
     nd, _ = s.surface_at_rest()
     sel = interior(s, 2.2 * s.l0)
     assert sel.sum() > 50
-    np.testing.assert_allclose(nd[sel], s.n0, rtol=1e-12)
+    np.testing.assert_allclose(nd[sel], s.n0, rtol=s.tol["n"])
 
 
 def test_laplacian_of_r2_is_2d_on_lattice(block_solver):
@@ -86,7 +95,7 @@ def test_laplacian_of_r2_is_2d_on_lattice(block_solver):
     lap, _ = s.operators_of((x ** 2).sum(axis=1))
     sel = interior(s, 3.2 * s.l0)
     # exact on a perfect lattice (the odd terms cancel pairwise): round-off only
-    np.testing.assert_allclose(lap[sel], 2 * s.dim, rtol=1e-9)
+    np.testing.assert_allclose(lap[sel], 2 * s.dim, rtol=s.tol["lap"])
 
 
 @pytest.mark.parametrize("form", ["sum", "min"])
