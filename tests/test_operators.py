@@ -205,8 +205,8 @@ def _assemble_at(s, x):
     s.x.from_numpy(x)
     s.grid.build(s.x, s.active, s.kind)
     s.vstar.copy_from(s.v)
-    s._density_surface()
-    s._assemble(1e-4)
+    s.density_surface()
+    s.assemble(1e-4)
     return s.pcg.nrows[None]
 
 
@@ -260,7 +260,7 @@ def test_predictor_viscosity_against_a_brute_force_sum(walls):
     x = s.x.to_numpy()
     s.grid.build(s.x, s.active, s.kind)
     dt = 1e-4
-    s._predict(dt, 0.0, 0.0)
+    s.predictor(dt, dt)            # no dam: the stage's own entry
     got = s.vstar.to_numpy()[kind == 0]
     want = []
     for i in np.nonzero(kind == 0)[0]:

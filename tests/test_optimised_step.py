@@ -38,7 +38,7 @@ def test_probes_equal_brute_force_sum():
     s = _run("auto", steps=20)
     snap = s.snapshot()
     x, p, kind, act = snap["x"], snap["p"], snap["kind"], snap["active"]
-    s._probes()
+    s.probes()
     got = s.stats.to_numpy()
     from taichi_mps.core.solver import N_STATS
     for q, pr in enumerate(s.case.probes):

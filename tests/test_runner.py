@@ -202,8 +202,7 @@ def test_a_sensor_probe_averages_the_wall_face_it_covers(dim):
     p = 1000.0 + 300.0 * x[:, 0] - 2000.0 * x[:, 1] + (50.0 * x[:, 2] if dim == 3 else 0.0) + 4e5 * (x[:, 1] - 0.03) ** 2
     s.p.from_numpy(p)
     s.grid.build(s.x, s.active, s.kind)
-    s._probes()
-    s._sensors()
+    s.probes()
     got = s.stats.to_numpy()[N_STATS:N_STATS + 2]
     keep = s.parts.kind != DUMMY
     dn = np.abs(x[:, 0] - 0.4)

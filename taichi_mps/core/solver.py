@@ -729,11 +729,9 @@ class MPSSolver:
         return dv
 
     @ti.kernel
-    def _correct(self, dt_: ti.f64, x_face_: ti.f64):
+    def _correct(self, dt_: ti.f64):
+        """Corrector: u = u* - dt/rho <grad P> (eq. 4) and r = r* + dt (u - u*), fluid only."""
         dt = ti.cast(dt_, self.real)    # f64 arguments, computed in the case's precision
-        x_face = ti.cast(x_face_, self.real)
-        for k in ti.static([S_UMAX, S_NSURF, S_NFLUID, S_NDOWN, S_FLUX, S_PMAX, S_NDSUM]):
-            self.stats[k] = 0.0
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             if self.active[i] and self.kind[i] == FLUID:
@@ -743,6 +741,12 @@ class MPSSolver:
             if self.active[i] and self.kind[i] == FLUID:
                 self.v[i] = self.vstar[i] + self.dv[i]
                 self.x[i] += dt * self.dv[i]
+
+    @ti.kernel
+    def _collide_and_shift(self, dt_: ti.f64):
+        """Pair collisions (pairs closer than collision_distance that approach exchange momentum with
+        the restitution), particle shifting, and the divergence the step leaves (each if selected)."""
+        dt = ti.cast(dt_, self.real)
         if ti.static(self.collision):
             ti.loop_config(serialize=self.serial)
             for i in range(self.n):
@@ -781,6 +785,14 @@ class MPSSolver:
                 self.div_left[i] = 0.0
                 if self.active[i] and self.kind[i] != DUMMY:
                     self.div_left[i] = self.c_grad * self.nsum(i, self.re_n, 0.0, self._pair_div_v)
+
+    @ti.kernel
+    def _check_and_measure(self, x_face_: ti.f64):
+        """NaN/Inf and escape checks, then the step's measures: the largest speed and |p|, the
+        surface and fluid counts, the mean n*, and at a dam the volume downstream and the flux."""
+        x_face = ti.cast(x_face_, self.real)
+        for k in ti.static([S_UMAX, S_NSURF, S_NFLUID, S_NDOWN, S_FLUX, S_PMAX, S_NDSUM]):
+            self.stats[k] = 0.0
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             if self.active[i] and self.kind[i] == FLUID:
@@ -904,27 +916,34 @@ class MPSSolver:
                 self.stats[N_STATS + q] = pq
 
     # ================================================================== the step
-    def step(self, profile: bool = False):
-        """Advance one time step; returns the step's measures (dict)."""
-        dt = self.dt
-        t_new = self.t + dt
-        clock = _Clock(profile, self.stage_times)
+    # ---- the stages of a step, in order (TIMED_STAGES); each is a public entry of its own
+    def neighbours(self, dt):
+        """Binning and the neighbour list, rebuilt unless no particle can have crossed the skin."""
         if self.reorder_every and self.steps % self.reorder_every == 0:
             self.sort_rows()
         if not self._list_still_valid(dt):
             self.grid.build(self.x, self.active, self.kind)
             self.n_built = int(self.grid.n_active[None])
         self.list_valid = True
-        clock.lap("neighbours")
+
+    def predictor(self, dt, t_new):
+        """u* = u + dt (nu lap u + g), r* = r + dt u* (eq. 5 for lap u), and the dam's motion to t_new (eq. 9)."""
         drop = speed = 0.0
         if self.has_dam:
             drop, speed = self.dam.drop(t_new), self.dam.speed(t_new)
         self._predict(dt, drop, speed)
-        clock.lap("predictor")
+
+    def density_surface(self):
+        """n*, div u* and the free-surface flags at r* (eq. 8)."""
         self._density_surface()
-        clock.lap("density_surface")
+
+    def assemble(self, dt):
+        """The PPE rows (eq. 7, with the quasi-compressible term when selected)."""
         self._assemble(dt)
-        clock.lap("ppe_assemble")
+
+    def solve_pressure(self, dt):
+        """PCG solve of the PPE; with negative_pressure = 'zero' the tension is set to P = 0 and the PPE
+        solved again. Returns (CG iterations, residual, converged)."""
         iters, res, conv = self.pcg.solve()
         if self.zero_negative and self._mark_tension() > 0:
             # the sign-flipped PPE is an M-matrix: with the tension set to P = 0 the other unknowns
@@ -933,13 +952,42 @@ class MPSSolver:
             it2, res, conv = self.pcg.solve()
             iters += it2
         self._scatter_pressure(dt)
-        clock.lap("ppe_solve")
-        self._correct(dt, self.x_face)
-        clock.lap("corrector")
+        return iters, res, conv
+
+    def corrector(self, dt):
+        """u = u* - dt/rho grad P (eq. 4), then the collisions and shifting selected, then the checks and
+        the step's measures."""
+        self._correct(dt)
+        if self.collision or self.shifting > 0.0 or self.div_relax < 1.0:
+            self._collide_and_shift(dt)
+        self._check_and_measure(self.x_face)
+
+    def probes(self):
+        """Probe (and sensor) pressures and the nearest fluid particle to each probe."""
         if self.has_probes:
             self._probes()
             if self.has_sensors:
                 self._sensors()
+
+    def step(self, profile: bool = False):
+        """Advance one time step; returns the step's measures (dict)."""
+        dt = self.dt
+        t_new = self.t + dt
+        clock = _Clock(profile, self.stage_times)
+        self.neighbours(dt)
+        clock.lap("neighbours")
+        self.predictor(dt, t_new)
+        clock.lap("predictor")
+        self.density_surface()
+        clock.lap("density_surface")
+        self.assemble(dt)
+        clock.lap("ppe_assemble")
+        iters, res, conv = self.solve_pressure(dt)
+        clock.lap("ppe_solve")
+        self.corrector(dt)
+        clock.lap("corrector")
+        if self.has_probes:
+            self.probes()
             clock.lap("probes")
         s = self.stats.to_numpy()
         self.last_stats = s
