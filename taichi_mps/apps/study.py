@@ -610,7 +610,7 @@ def write_stability(rows, out):
               for r in rest]
         fig, ax = plt.subplots(figsize=(7, 3))
         for r in rest:
-            ax.plot(*r["series"], lw=0.8, label=r["case"])
+            ax.plot(*r["series"], lw=0.8, label=stability_label(r["case"]))
         ax.axhline(1000 * 9.81 * 0.2, color="k", ls="--", lw=0.8, label="ρgH")
         ax.set_xlabel("t [s]")
         ax.set_ylabel("floor pressure [Pa]")
