@@ -107,6 +107,14 @@ def test_report_takes_fig8_from_the_ensemble_means(tiny_report, tmp_path):
     assert f"| 0 | 2 | 0.2100 | {sd0:.4f} | {100 * sd0 / 0.21:.2f} % | 1200 | 283 | 23.6 % | 200 |" in md
     assert "| 0.2 | 3 | 0.3100 | 0.0100 | 3.23 % | 850 | 50 | 5.9 % | 29 |" in md
     assert "arrival 0.210 s at T = 0 to 0.310 s at T = 0.2" in md
+    # an ensemble of other withdrawal times than the sweep's (here one more): Fig. 8 takes the
+    # ensemble's, the floor-probe figure the sweep's
+    with open(ens / "ensemble.csv", "a") as f:
+        f.write("0.6,0,completed,0.5,700\n0.6,1,completed,0.52,760\n")
+    make_report(runs, out, ensemble=ens)
+    md = (out / "REPORT.md").read_text()
+    assert "| 0.6 | 2 | 0.5100 |" in md
+    assert "to 0.510 s at T = 0.6" in md
 
 
 def test_report_of_a_missing_directory_is_a_clear_error(tmp_path, capsys):

@@ -306,6 +306,7 @@ def make_report(sweep_dir: Path, out: Path, ensemble: Path | None = None):
     peak = np.array([m["impact_P1_Pa"] for m in done])
     peak_all = np.array([m["peak_P1_Pa"] for m in done])
     floor = np.array([m["peak_floor_Pa"] for m in done])
+    Ts_runs = Ts.copy()              # the sweep's own T (the floor-probe figure); the ensemble's may differ
     if ens is not None:
         means = ensemble_means(ens)
         Ts = np.array(sorted(ens))
@@ -371,7 +372,7 @@ def make_report(sweep_dir: Path, out: Path, ensemble: Path | None = None):
     files.append("p1_histories.png")
     # slap detection
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 3.8))
-    a1.plot(Ts, floor, "o-")
+    a1.plot(Ts_runs, floor, "o-")
     a1.axvline(SLAP_SPLIT, color="0.5", ls=":", lw=1)
     a1.set_xlabel("T [s]")
     a1.set_ylabel("peak filtered floor pressure [Pa]")
@@ -525,7 +526,11 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None):
     L.append(_discussion(rows, by_T, peak, floor))
     L.append("\n## How this was made\n")
     L.append("```\ntaichi-mps sweep cases/gradual_dam_2d.toml --param dam.T=0,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9 "
-             "--out runs/gradual_2d --workers 2\ntaichi-mps report runs/gradual_2d --out renders/gradual_dam_2d\n```\n")
+             "--out runs/gradual_2d --workers 2\ntaichi-mps report runs/gradual_2d --out renders/gradual_dam_2d"
+             + (" --ensemble runs/ensemble" if ens is not None else "") + "\n```\n")
+    if ens is not None:
+        L.append("The ensemble directory is made by `taichi-mps ensemble` (the commands are in docs/pressure.md, "
+                 "Ensembles at l0 = 0.002).\n")
     L.append("Stage moments of Fig. 6 are picked from the data, not by eye: overflow at t = T/2 (the dam half "
              "down), slap at the time of the largest floor-probe peak, steady flow half-way between the slap and "
              "the arrival at P1, run-up at the P1 impact peak. The P1 impact peak is the largest filtered P1 pressure "
@@ -574,7 +579,7 @@ def _discussion(rows, by_T, peak, floor):
         out.append(f"- **Peak P1 pressure.** The first impact peaks range {min(peak.values()):.0f}–"
                    f"{max(peak.values()):.0f} Pa; the gradual ones span "
                    f"{max(grad.values()) - min(grad.values()):.0f} Pa across T. At rest the probes are exact "
-                   f"to 0.1 % (the README's still tank), but in the violent phases a probe averages a few "
+                   f"to 0.1 % (the still tank, docs/model.md), but in the violent phases a probe averages a few "
                    f"particles whose pressures spike when they collide, so the largest value over a run "
                    f"can come from such a spike rather than from the flow; both are listed.")
     slap = {T: v for T, v in floor.items() if 0 < T <= 0.4 + 1e-9}
@@ -587,5 +592,5 @@ def _discussion(rows, by_T, peak, floor):
                    f"that has arrived as well as the impact, so a slap shows as a short peak above that "
                    f"level (right panel of `slap_floor_probes.png`).")
     out.append("- **Nothing here is tuned**: every run uses the committed case file with only `dam.T` changed; "
-               "the model options are the README's defaults.")
+               "the model options are the defaults (docs/cases.md).")
     return "\n".join(out)
