@@ -266,20 +266,9 @@ class MPSSolver:
 
     # ================================================================== neighbour sums
     @ti.func
-    def nsum(self, i, re, zero, pair: ti.template()):
-        """Sum of pair(i, j, r_ij, |r_ij|) over listed neighbours j with |r_ij| < re (j != i)."""
-        acc = zero
-        xi = self.x[i]
-        for k in range(self.grid.count[i]):
-            j = self.grid.nbr[i, k]
-            rij = self.x[j] - xi
-            r = rij.norm()
-            if r < re:
-                acc = acc + pair(i, j, rij, r)
-        return acc
-
-    @ti.func
-    def nmin(self, i, re, init, pair: ti.template()):
+    def nreduce(self, i, re, init, pair: ti.template(), combine: ti.template()):
+        """combine(acc, pair(i, j, r_ij, |r_ij|)) over listed neighbours j with |r_ij| < re (j != i):
+        the one neighbour loop of the solver."""
         acc = init
         xi = self.x[i]
         for k in range(self.grid.count[i]):
@@ -287,10 +276,19 @@ class MPSSolver:
             rij = self.x[j] - xi
             r = rij.norm()
             if r < re:
-                acc = ti.min(acc, pair(i, j, rij, r))
+                acc = combine(acc, pair(i, j, rij, r))
         return acc
 
-    # ---- per-pair terms
+    @ti.func
+    def nsum(self, i, re, zero, pair: ti.template()):
+        """Sum of pair(i, j, r_ij, |r_ij|) over listed neighbours j with |r_ij| < re (j != i)."""
+        return self.nreduce(i, re, zero, pair, _add)
+
+    @ti.func
+    def nmin(self, i, re, init, pair: ti.template()):
+        """Least pair(i, j, r_ij, |r_ij|) over the same neighbours."""
+        return self.nreduce(i, re, init, pair, ti.min)
+
     @ti.func
     def _pair_visc(self, i, j, rij, r):
         """Laplacian of u, eq. (5): 2D/(n0 lambda0) (u_j - u_i) W(r_ij). With the artificial viscosity
