@@ -60,7 +60,7 @@ def main():
                 if os.environ.get('SPIKE'):
                     im = np.where(f)[0][np.argmax(p[f])]
                     nd = s.nd.to_numpy(); sf = s.surf.to_numpy(); v = s.v.to_numpy()
-                    print(f"   spike x=({x[im,0]:.3f},{x[im,1]:.4f}) n/n0={nd[im]/s.n0:.2f} surf={sf[im]} v=({v[im,0]:.2f},{v[im,1]:.2f})")
+                    print(f"   spike x=({x[im,0]:.3f},{x[im,1]:.4f}) n/n0={nd[im]/s.const.n0:.2f} surf={sf[im]} v=({v[im,0]:.2f},{v[im,1]:.2f})")
                 nxt += (0.0001 if s.t > DENSE else 0.01) if tend < 1 else 0.05
     except SimulationError as e:
         print("STOP", s.t, e)

@@ -39,7 +39,7 @@ def test_instantaneous_dam_is_gone_at_t0():
     assert act[~s.parts.is_dam].all()
     # the plate is gone above the floor; its part inside the floor layers stays as floor
     y = s.parts.x[:, 1]
-    np.testing.assert_array_equal(act[s.parts.is_dam], y[s.parts.is_dam] - 0.2 >= -s.sink)
+    np.testing.assert_array_equal(act[s.parts.is_dam], y[s.parts.is_dam] - 0.2 >= -s.const.sink)
 
 
 def test_dam_particles_follow_the_prescribed_motion():
@@ -53,12 +53,12 @@ def test_dam_particles_follow_the_prescribed_motion():
     drop = s.dam.drop(s.t)
     assert drop == pytest.approx(0.1, rel=1e-9)
     np.testing.assert_allclose(y[act], y0[act] - drop, atol=1e-12)
-    np.testing.assert_array_equal(act, y0 - drop >= -s.sink)   # through the floor layers: deactivated
+    np.testing.assert_array_equal(act, y0 - drop >= -s.const.sink)   # through the floor layers: deactivated
     for _ in range(60):                  # past T: only the part that now fills the floor is left
         s.step()
     x = s.x.to_numpy()[s.parts.is_dam]
     act = s.active.to_numpy().astype(bool)[s.parts.is_dam]
-    assert act.any() and np.all(x[act, 1] < 0) and np.all(x[act, 1] > -s.sink)
+    assert act.any() and np.all(x[act, 1] < 0) and np.all(x[act, 1] > -s.const.sink)
     np.testing.assert_allclose(x[act, 1], y0[act] - 0.2, atol=1e-12)
 
 

@@ -148,5 +148,5 @@ def test_reused_neighbour_list_holds_every_pair_the_sums_use(model):
     from helpers import block_case
     from taichi_mps.core.solver import MPSSolver
     s = MPSSolver(block_case((0.0, 0.0), (0.05, 0.05), l0=0.01, **model))
-    radii = [s.re_n, s.re_lap] + ([s.re_grad] if s.grad_sqrt else [])
+    radii = [s.const.re_n, s.const.re_lap] + ([s.const.re_grad] if s.const.grad_sqrt else [])
     assert s.grid.cutoff - 2 * s.half_skin >= max(radii) - 1e-12

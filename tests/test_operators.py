@@ -86,7 +86,7 @@ def test_number_density_of_interior_particle_is_n0(block_solver):
     nd, _ = s.surface_at_rest()
     sel = interior(s, 2.2 * s.l0)
     assert sel.sum() > 50
-    np.testing.assert_allclose(nd[sel], s.n0, rtol=s.tol["n"])
+    np.testing.assert_allclose(nd[sel], s.const.n0, rtol=s.tol["n"])
 
 
 def test_laplacian_of_r2_is_2d_on_lattice(block_solver):
@@ -231,7 +231,7 @@ def test_density_source_options_on_an_expanded_block(source):
     near = (s.parts.kind[rows] == 0) & (d_surf < 2.0 * s.l0)
     assert deep.any() and near.any()
     nd = s.nd.to_numpy()[rows]
-    expect = 0.01 * 1000 / 1e-8 * (nd - s.n0) / s.n0       # -src = +gamma rho/dt^2 dn/n0 < 0
+    expect = 0.01 * 1000 / 1e-8 * (nd - s.const.n0) / s.const.n0       # -src = +gamma rho/dt^2 dn/n0 < 0
     if source == "compression":
         np.testing.assert_allclose(b[deep | near], 0.0, atol=1e-6)
     elif source == "interior":
@@ -265,14 +265,14 @@ def test_predictor_viscosity_against_a_brute_force_sum(walls):
     want = []
     for i in np.nonzero(kind == 0)[0]:
         r = np.linalg.norm(x - x[i], axis=1)
-        near = (r > 0) & (r < s.re_lap)
+        near = (r > 0) & (r < s.const.re_lap)
         nu = 1e-3 + 3e-3 * ((kind[near] == 0) | walls)
-        lap = s.c_lap * ((v[near] - v[i]) * (nu * weight(r[near], s.re_lap))[:, None]).sum(axis=0)
+        lap = s.const.c_lap * ((v[near] - v[i]) * (nu * weight(r[near], s.const.re_lap))[:, None]).sum(axis=0)
         want.append(v[i] + dt * lap)
     # wall pairs are in the sums (fluid particles within re_lap of a wall particle), so the two
     # settings give different sums
     xf, xw = x[kind == 0], x[kind == 1]
-    assert (np.linalg.norm(xf[:, None] - xw[None], axis=2) < s.re_lap).any()
+    assert (np.linalg.norm(xf[:, None] - xw[None], axis=2) < s.const.re_lap).any()
     np.testing.assert_allclose(got, np.array(want), rtol=1e-11, atol=1e-13)
 
 
@@ -291,7 +291,7 @@ def test_wall_unknowns_against_a_brute_force_rule(rule):
     got = set(s.part_of.to_numpy()[:m].tolist())
     surf = s.surf.to_numpy().astype(bool)
     assert surf[drop]
-    re = max(s.re_n, s.re_lap)
+    re = max(s.const.re_n, s.const.re_lap)
     want = set()
     for i in range(s.n):
         if surf[i] or kind[i] == 2:
@@ -366,13 +366,13 @@ def test_divergence_left_by_a_step_is_the_divergence_of_the_corrected_velocity()
     act = s.active.to_numpy().astype(bool)
     got = s.div_left.to_numpy()
     fl = np.flatnonzero((k == 0) & act)
-    re = s.re_n
+    re = s.const.re_n
     for i in fl[::7]:
         d = x - x[i]
         r = np.linalg.norm(d, axis=1)
         m = act & (r > 0) & (r < re)
         w = re / (0.85 * r[m] + 0.15 * re) - 1.0
-        ref = s.c_grad * np.sum(np.einsum("ij,ij->i", v[m] - v[i], d[m]) * w / r[m] ** 2)
+        ref = s.const.c_grad * np.sum(np.einsum("ij,ij->i", v[m] - v[i], d[m]) * w / r[m] ** 2)
         assert abs(got[i] - ref) <= 1e-9 * max(1.0, abs(ref)), (i, got[i], ref)
 
 
@@ -490,5 +490,5 @@ def test_space_potential_particle_solves_the_surface_against_a_zero_pressure_nei
     nd = s_s.nd.to_numpy()
     diag_f, diag_s = s_f.pcg.diag.to_numpy(), s_s.pcg.diag.to_numpy()
     for i in np.nonzero(fl & ~surf)[0][::7]:
-        extra = s_s.c_lap * max(s_s.n0 - nd[i], 0.0)
+        extra = s_s.const.c_lap * max(s_s.const.n0 - nd[i], 0.0)
         np.testing.assert_allclose(diag_s[r_s[i]], diag_f[r_f[i]] + extra * (1 + 1e-12), rtol=1e-12)

@@ -45,7 +45,7 @@ def test_probes_equal_brute_force_sum():
         xq = np.array(pr.position)
         use = act & (kind != DUMMY)
         d = np.linalg.norm(x[use] - xq, axis=1)
-        w = weight(d, s.re_n)
+        w = weight(d, s.const.re_n)
         expect = (w * p[use]).sum() / w.sum() if w.sum() > 0 else 0.0
         assert got[N_STATS + q] == pytest.approx(expect, rel=1e-12, abs=1e-9), pr.name
         fl = act & (kind == FLUID)

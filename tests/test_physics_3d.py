@@ -30,7 +30,7 @@ def _fronts(name, l0, times):
     for t in times:
         while s.t < t - 1e-12:
             s.adapt_dt(s.step())
-        out.append(surge_front(s.snapshot(), l0, s.re_n))
+        out.append(surge_front(s.snapshot(), l0, s.const.re_n))
     return np.array(out), s
 
 

@@ -208,8 +208,8 @@ def test_a_sensor_probe_averages_the_wall_face_it_covers(dim):
     dn = np.abs(x[:, 0] - 0.4)
     off = x - np.array(pos)
     off[:, 0] = 0.0
-    sel = keep & (dn < s.re_n) & (np.linalg.norm(off, axis=1) <= 0.02)
-    w = s.re_n / (0.85 * dn[sel] + 0.15 * s.re_n) - 1.0
+    sel = keep & (dn < s.const.re_n) & (np.linalg.norm(off, axis=1) <= 0.02)
+    w = s.const.re_n / (0.85 * dn[sel] + 0.15 * s.const.re_n) - 1.0
     ref = np.sum(w * p[sel]) / np.sum(w)
     assert abs(got[0] - ref) <= 1e-9 * abs(ref)
     assert abs(got[1] - got[0]) > 1.0          # the kernel mean differs (it takes in other particles)

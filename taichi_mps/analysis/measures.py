@@ -118,7 +118,7 @@ def dam_break_validation(solver, data, a, t_end_T=None, log=None):
     """Step an instantaneous dam-break solver, sampling the surge front at every Martin & Moyce
     time with 1.2 <= Z <= 3.5 and the residual height at the tabulated tau <= 2.
     Returns dict(front=[(T, Z, lo, hi, Z_mm, Z_ko, Z_mps)], height=[(tau, H, H_mm)])."""
-    g = solver.gravity
+    g = solver.const.gravity
     l0 = solver.l0
     fronts = [(T, "front") for T, Z in data["mm_front"] if 1.2 <= Z <= 3.5]
     heights = [(tau * np.sqrt(0.5), "height", tau) for tau, H in data["mm_height"] if tau <= 2.0]
@@ -132,7 +132,7 @@ def dam_break_validation(solver, data, a, t_end_T=None, log=None):
             solver.adapt_dt(solver.step())
         snap = solver.snapshot()
         if what == "front":
-            Z = surge_front(snap, l0, solver.re_n) / a
+            Z = surge_front(snap, l0, solver.const.re_n) / a
             lo, hi = front_band(val, data)
             out_f.append((val, Z, lo, hi, float(np.interp(val, *data["mm_front"].T)),
                           float(np.interp(val, *data["ko_front"].T)),

@@ -188,7 +188,7 @@ class Runner:
             self._draw(tmp, snap)
             os.replace(tmp, self.out / "frames" / f"{name}.png")
         self.frame_times.append(float(snap["t"]))
-        self.rec_front.append((float(snap["t"]), surge_front(snap, self.case.domain.l0, self.solver.re_n),
+        self.rec_front.append((float(snap["t"]), surge_front(snap, self.case.domain.l0, self.solver.const.re_n),
                                residual_height(snap, self.case.domain.l0)))
         if self.case.output.vtk:
             from taichi_mps.io.vtk import write_pvd, write_vtu

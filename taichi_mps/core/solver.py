@@ -23,7 +23,8 @@ from taichi_mps.core.dam import DamMotion
 from taichi_mps.core.geometry import Particles, build_particles, hydrostatic_pressure
 from taichi_mps.core.grid import NeighbourGrid, default_capacity
 from taichi_mps.core.kinds import DUMMY, FLUID, WALL
-from taichi_mps.core.operators import gradient_constant, lambda0_lattice, max_lattice_neighbours, n0_lattice, w_ti
+from taichi_mps.core.constants import VISCOUS_SAFETY, Constants
+from taichi_mps.core.operators import w_ti
 from taichi_mps.core.pcg import PCG
 
 # layout of the per-step measures field
@@ -35,8 +36,6 @@ BIG = 2 ** 30
 SERIAL_LIMIT = 60000
 TIMED_STAGES = ("neighbours", "predictor", "density_surface", "ppe_assemble", "ppe_solve", "corrector", "probes")
 CORR_DET_MIN = 0.2      # 'corrected' gradient: least det of the normalised correction matrix
-VISCOUS_SAFETY = 0.5      # adaptive dt <= this x l0^2 / (2 D nu)
-BODY_FORCE_C = 0.25       # adaptive dt <= this x sqrt(l0 / g)
 PRESSURE_CAUSE = 10.0     # a stopping run whose largest |p| passes this x rho g H is reported as a pressure runaway
 
 
@@ -57,9 +56,8 @@ class MPSSolver:
             from taichi_mps.core.backend import init_taichi
             init_taichi("cpu", None, case.solver.precision)
         self.case = case
-        d, m, fl = case.domain, case.model, case.fluid
-        self.dim = D = d.dim
-        self.l0 = d.l0
+        self.dim = case.domain.dim
+        self.l0 = case.domain.l0
         self.real = ti.f64 if case.solver.precision == "f64" else ti.f32
         self.np_real = np.float64 if self.real == ti.f64 else np.float32
         self.parts = particles if particles is not None else build_particles(case)
@@ -72,74 +70,36 @@ class MPSSolver:
         # every CPU (SSOR sweeps are sequential and beat parallel Jacobi), in parallel elsewhere.
         self.serial = (on_cpu and N < SERIAL_LIMIT) if serial is None else bool(serial)
         self.serial_cg = on_cpu if serial is None else bool(serial)
+        self.const = Constants.of(case)
+        self._check_case()
+        self.dam = DamMotion(case.dam.T, case.zdd) if self.const.has_dam else None
+        self._allocate_state()
+        cap = self._build_grid()
+        self._build_pressure_solver(cap)
+        self._build_probes()
+        self._set_initial_state(from_case=particles is None)
+
+    def _check_case(self):
+        """Refuse settings the step cannot run with (f32 tolerance floor, explicit viscosity limit)."""
+        case, k = self.case, self.const
+        d, m, fl = case.domain, case.model, case.fluid
         if case.solver.precision == "f32" and case.solver.cg_tol < F32_MIN_TOL:
             raise CaseError(f"solver.cg_tol = {case.solver.cg_tol} with solver.precision = 'f32': "
                             f"expected >= 1e-6 (f32 cannot reach a smaller relative residual)")
-        nu_tot = fl.nu + m.artificial_viscosity
-        nu_limit = d.l0 ** 2 / (2 * D * nu_tot) if nu_tot > 0 else math.inf
-        # the adaptive dt's other limits: explicit viscosity (half its stability limit) and body force
-        self.dt_viscous = VISCOUS_SAFETY * nu_limit
-        self.dt_body = BODY_FORCE_C * math.sqrt(d.l0 / fl.gravity) if fl.gravity > 0 else math.inf
         if case.time.adaptive:
-            if min(self.dt_viscous, self.dt_body) < case.time.dt_min:
+            if min(k.dt_viscous, k.dt_body) < case.time.dt_min:
                 raise CaseError(
                     f"fluid.nu = {fl.nu} (+ model.artificial_viscosity = {m.artificial_viscosity}): explicit viscosity "
-                    f"at l0 = {d.l0} needs dt <= {self.dt_viscous:.3g} s, below time.dt_min = {case.time.dt_min}; "
+                    f"at l0 = {d.l0} needs dt <= {k.dt_viscous:.3g} s, below time.dt_min = {case.time.dt_min}; "
                     f"lower the viscosity, raise domain.l0 or lower time.dt_min")
-        elif case.time.dt >= nu_limit:
-            raise CaseError(f"time.dt = {case.time.dt}: explicit viscosity needs dt < l0^2/(2 D nu) = {nu_limit:.3g} s "
-                            f"(fluid.nu = {fl.nu} at l0 = {d.l0}); lower time.dt below that or set "
-                            f"time.adaptive = true (dt then stays below {VISCOUS_SAFETY:g} x that limit)")
+        elif case.time.dt >= k.dt_viscous / VISCOUS_SAFETY:
+            raise CaseError(f"time.dt = {case.time.dt}: explicit viscosity needs dt < l0^2/(2 D nu) = "
+                            f"{k.dt_viscous / VISCOUS_SAFETY:.3g} s (fluid.nu = {fl.nu} at l0 = {d.l0}); lower time.dt "
+                            f"below that or set time.adaptive = true (dt then stays below {VISCOUS_SAFETY:g} x that limit)")
 
-        # ---- constants (lattice sums, eqs. 3 and 6)
-        self.re_n = m.re_n * d.l0
-        self.re_lap = m.re_lap * d.l0
-        self.n0 = n0_lattice(D, m.re_n, 1.0)
-        self.n0_lap = n0_lattice(D, m.re_lap, 1.0)
-        self.lam0 = lambda0_lattice(D, m.re_lap, 1.0) * d.l0 ** 2
-        self.c_lap = 2.0 * D / (self.n0_lap * self.lam0)
-        self.c_grad = D / self.n0
-        self.grad_sqrt = m.gradient_weight == "sqrt"
-        re_grad_l0 = m.re_grad if self.grad_sqrt else m.re_n        # the gradient's radius [l0]
-        self.re_grad = re_grad_l0 * d.l0
-        self.c_gradp = gradient_constant(D, m.gradient_weight, self.re_grad / d.l0) / d.l0 \
-            if self.grad_sqrt else self.c_grad
-        self.rho, self.nu = fl.rho, fl.nu + m.artificial_viscosity
-        # artificial viscosity on fluid pairs only: nu_phys against every neighbour, av against fluid ones
-        self.av_fluid_only = m.artificial_viscosity > 0 and not m.artificial_viscosity_walls
-        self.nu_phys, self.nu_art = fl.nu, m.artificial_viscosity
-        self.gamma = m.gamma
-        self.gravity = fl.gravity
-        self.density_compression_only = m.density_source == "compression"
-        self.density_interior = m.density_source == "interior"
-        self.wall_gamma = m.gamma if m.wall_gamma < 0 else m.wall_gamma
-        self.wall_bulk = m.wall_unknowns == "bulk"
-        self.n_low = m.surface_n_low * self.n0
-        self.n_high = m.surface_n_high * self.n0
-        self.alpha = m.surface_alpha
-        self.count_low = m.surface_count * max_lattice_neighbours(D, m.re_n, 1.0)
-        self.gradient_min = m.gradient == "min"
-        self.surface_mirror = m.surface_gradient == "mirror"
-        self.gradient_corrected = m.gradient in ("corrected", "corrected_min")
-        self.corr_repel = m.gradient == "corrected_min"
-        self.zero_negative = m.negative_pressure == "zero"
-        self.div_relax = m.divergence_relaxation
-        self.c_sound = case.sound_speed
-        self.spp = m.free_surface == "spp"
-        self.acoustic_len = case.acoustic_length
-        self.collision = m.collision
-        self.col_dist = m.collision_distance * d.l0
-        self.restitution = m.restitution
-        self.shifting = m.shifting
-        self.has_dam = case.dam is not None
-        self.has_probes = len(case.probes) > 0
-        self.dam = DamMotion(case.dam.T, case.zdd) if self.has_dam else None
-        self.x_face = case.dam_face_x if self.has_dam else 0.0
-        self.band = case.output.discharge_band * d.l0
-        self.sink = case.wall_thickness
-
-        # ---- fields: particle state
-        real = self.real
+    def _allocate_state(self):
+        """The particle state: one field per quantity, N particles."""
+        D, N, real = self.dim, self.n, self.real
         self.x = ti.Vector.field(D, real, N)
         self.v = ti.Vector.field(D, real, N)
         self.vstar = ti.Vector.field(D, real, N)
@@ -157,7 +117,11 @@ class MPSSolver:
         self.div_left = ti.field(real, N)     # div u at the corrected positions, end of the last step (beta < 1)
         self.dv = ti.Vector.field(D, real, N)
 
-        # ---- neighbour grid
+
+    def _build_grid(self):
+        """The escape box and the neighbour grid; returns the neighbour capacity per particle."""
+        case, k, D, N, real = self.case, self.const, self.dim, self.n, self.real
+        d = case.domain
         lo, hi = case.tank_box()
         nl = d.wall_layers + d.dummy_layers
         margin = (nl + d.escape_margin + 2) * d.l0
@@ -166,20 +130,22 @@ class MPSSolver:
         self.box_hi[1] = d.ceiling * hi[1]        # open top: splashes above the walls fall back in
         # every radius a pair sum uses (the 'sqrt' gradient's re_grad included), plus the skin: a list
         # reused while no particle has moved half the skin still holds every pair within those radii
-        cutoff_l0 = max(m.re_n, m.re_lap, re_grad_l0) + case.solver.skin
         self.half_skin = 0.5 * case.solver.skin * d.l0
         self.list_valid = False       # the neighbour list may be reused (see step)
         self.nd_mean0 = None          # mean n*/n0 of the fluid at the first step (volume check)
         self.n_built = 0              # active particles when the list was built (host copy)
-        cap = case.solver.max_neighbours or default_capacity(D, cutoff_l0)
+        cap = case.solver.max_neighbours or default_capacity(D, k.cutoff_l0)
         grid_hi = np.array(hi) + margin
         grid_hi[1] = self.box_hi[1] + margin
         self.grid = NeighbourGrid(D, N, np.array(lo) - margin, grid_hi,
-                                  cutoff_l0 * d.l0, cap, real, self.serial)
+                                  k.cutoff_l0 * d.l0, cap, real, self.serial)
         self.box_lo_v = ti.Vector(list(self.box_lo), dt=real)
         self.box_hi_v = ti.Vector(list(self.box_hi), dt=real)
+        return cap
 
-        # ---- pressure solver
+    def _build_pressure_solver(self, cap):
+        """The PCG of the PPE and the row numbering."""
+        case, N, real = self.case, self.n, self.real
         pre = case.solver.preconditioner
         if pre == "auto":
             pre = "ssor" if self.serial_cg else "jacobi"
@@ -193,20 +159,22 @@ class MPSSolver:
         self.part_of = ti.field(ti.i32, N)
         self.row_room = ti.field(ti.i32, N)          # non-dummy neighbours within re_lap: a row's entries
         self.fluid_near = ti.field(ti.i32, N)        # fluid neighbours within re_lap
-        self.re_pass = max(self.re_n, self.re_lap)
         # the order the PPE rows are numbered in: by height, then x (re-sorted every reorder_every steps)
         self.order = ti.field(ti.i32, N)
         self.order.from_numpy(np.arange(N, dtype=np.int32))
         self.reorder_every = case.solver.reorder_every if self.pcg.ssor else 0
 
-        # ---- probes
+
+    def _build_probes(self):
+        """Probe positions, sensor faces, and the one field of the step's measures."""
+        case, D, real = self.case, self.dim, self.real
         n_pr = max(1, len(case.probes))
         self.probe_x = ti.Vector.field(D, real, n_pr)
         # the step's measures and, after them, the probes' pressures and nearest-fluid distances:
         # one field, so the host reads a step's results in one transfer
         self.n_pr = n_pr
         self.stats = ti.field(real, N_STATS + 2 * n_pr)
-        if self.has_probes:
+        if self.const.has_probes:
             self.probe_x.from_numpy(np.array([p.position for p in case.probes], dtype=self.np_real))
         # sensor probes (probes.size > 0): the face they sit on and their half size
         self.has_sensors = any(p.size > 0 for p in case.probes)
@@ -219,17 +187,21 @@ class MPSSolver:
             self.probe_plane.from_numpy(np.array([f[1] for f in faces], self.np_real))
             self.probe_half.from_numpy(np.array([0.5 * p.size for p in case.probes], self.np_real))
 
-        # ---- initial state
+
+    def _set_initial_state(self, from_case):
+        """Positions (the dam at its final place for T = 0), kinds, the hydrostatic start of the
+        quasi-compressible PPE, the clock."""
+        case, N = self.case, self.n
         x_init = self.parts.x.astype(np.float64).copy()
         self.x0.from_numpy(x_init.astype(self.np_real))
         act = np.ones(N, np.int32)
-        if self.has_dam and self.dam.instantaneous:
+        if self.const.has_dam and self.dam.instantaneous:
             # T = 0: the plate is at its final place at t = 0 (only its part in the floor stays)
             x_init[self.parts.is_dam, 1] -= self.dam.zdd
-            act[self.parts.is_dam & (x_init[:, 1] < -self.sink)] = 0
+            act[self.parts.is_dam & (x_init[:, 1] < -self.const.sink)] = 0
         self.x.from_numpy(x_init.astype(self.np_real))
         self.kind.from_numpy(self.parts.kind.astype(np.int32))
-        if self.c_sound > 0.0 and particles is None:
+        if self.const.c_sound > 0.0 and from_case:
             # the quasi-compressible PPE remembers P^n: start from the hydrostatic pressure of each
             # block, rho g (top - y), or the column's fall to it sets off a sound wave
             p0 = hydrostatic_pressure(case, x_init, self.parts.kind)
@@ -238,16 +210,17 @@ class MPSSolver:
         self.is_dam.from_numpy(self.parts.is_dam.astype(np.int32))
         self.active.from_numpy(act)
         self.t = 0.0
-        self.dt = min(case.time.dt, self.dt_viscous, self.dt_body) if case.time.adaptive else case.time.dt
+        self.dt = min(case.time.dt, self.const.dt_viscous, self.const.dt_body) if case.time.adaptive else case.time.dt
         self.steps = 0
         self.stage_times = {k: 0.0 for k in self.stage_names}
         self.last = {}
+
 
     # ================================================================== scene
     @property
     def stage_names(self):
         """The stages a step times, in order: the list the bench tables too (each has a lap in step)."""
-        return [k for k in TIMED_STAGES if k != "probes" or self.has_probes]
+        return [k for k in TIMED_STAGES if k != "probes" or self.const.has_probes]
 
     @property
     def stage_work(self):
@@ -257,10 +230,10 @@ class MPSSolver:
                 "density_surface": "n*, div u*, free surface", "ppe_assemble": "PPE rows",
                 "ppe_solve": "PCG", "corrector": "pressure gradient, velocity and position update",
                 "probes": "probe and sensor pressures"}
-        if self.has_dam:
+        if self.const.has_dam:
             work["predictor"] += ", dam motion"
             work["corrector"] += ", discharge"
-        if self.collision:
+        if self.const.collision:
             work["corrector"] += ", collisions"
         return {k: work[k] for k in self.stage_names}
 
@@ -293,15 +266,15 @@ class MPSSolver:
     def _pair_visc(self, i, j, rij, r):
         """Laplacian of u, eq. (5): 2D/(n0 lambda0) (u_j - u_i) W(r_ij). With the artificial viscosity
         on fluid pairs only, the pair's term already carries its viscosity: (nu + nu_art [j fluid])."""
-        res = (self.v[j] - self.v[i]) * w_ti(r, self.re_lap)
-        if ti.static(self.av_fluid_only):
-            res *= ti.cast(self.nu_phys + (self.nu_art if self.kind[j] == FLUID else 0.0), self.real)
+        res = (self.v[j] - self.v[i]) * w_ti(r, self.const.re_lap)
+        if ti.static(self.const.av_fluid_only):
+            res *= ti.cast(self.const.nu_phys + (self.const.nu_art if self.kind[j] == FLUID else 0.0), self.real)
         return res
 
     @ti.func
     def _pair_f(self, i, j, rij, r):
         """F vector, eq. (8): (r_i - r_j) W(r_ij) / r_ij (scaled by D/n0 outside)."""
-        return -rij * w_ti(r, self.re_n) / r
+        return -rij * w_ti(r, self.const.re_n) / r
 
     @ti.func
     def _pair_dsurf(self, i, j, rij, r):
@@ -310,8 +283,8 @@ class MPSSolver:
         non-dummy neighbours within re_lap (the room the particle's PPE row needs) and of fluid
         ones (a wall particle with fluid near is a pressure unknown)."""
         res = ti.Vector.zero(self.real, self.dim + 5)
-        if r < self.re_n:
-            w = w_ti(r, self.re_n)
+        if r < self.const.re_n:
+            w = w_ti(r, self.const.re_n)
             res[0] = w
             for a in ti.static(range(self.dim)):
                 res[1 + a] = -rij[a] * w / r
@@ -352,19 +325,19 @@ class MPSSolver:
         drop_new = ti.cast(drop_new_, self.real)
         speed_new = ti.cast(speed_new_, self.real)
         g = ti.Vector.zero(self.real, self.dim)
-        g[1] = -self.gravity
+        g[1] = -self.const.gravity
         self.stats[S_NAN_IDX] = BIG
         self.stats[S_NAN_STAGE] = 0
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             if self.active[i]:
                 if self.kind[i] == FLUID:
-                    lap = self.c_lap * self.nsum(i, self.re_lap, ti.Vector.zero(self.real, self.dim),
+                    lap = self.const.c_lap * self.nsum(i, self.const.re_lap, ti.Vector.zero(self.real, self.dim),
                                                  self._pair_visc)
-                    if ti.static(self.av_fluid_only):
+                    if ti.static(self.const.av_fluid_only):
                         self.vstar[i] = self.v[i] + dt * (lap + g)
                     else:
-                        self.vstar[i] = self.v[i] + dt * (self.nu * lap + g)
+                        self.vstar[i] = self.v[i] + dt * (self.const.nu * lap + g)
                     if not all(ti.math.isinf(self.vstar[i]) == 0) or not all(ti.math.isnan(self.vstar[i]) == 0):
                         self._flag_nan(i, 1)
                 else:
@@ -374,13 +347,13 @@ class MPSSolver:
             if self.active[i]:
                 if self.kind[i] == FLUID:
                     self.x[i] += dt * self.vstar[i]
-                elif ti.static(self.has_dam):
+                elif ti.static(self.const.has_dam):
                     if self.is_dam[i]:
                         # dam stage: prescribed motion, exact crest drop (eq. 9)
                         self.x[i][1] = self.x0[i][1] - drop_new
                         self.v[i][1] = -speed_new
                         self.vstar[i][1] = -speed_new
-                        if self.x[i][1] < -self.sink:
+                        if self.x[i][1] < -self.const.sink:
                             self.active[i] = 0
 
     @ti.kernel
@@ -393,25 +366,25 @@ class MPSSolver:
             self.surf[i] = 0
             self.cav[i] = 0
             if self.active[i] and self.kind[i] != DUMMY:
-                acc = self.nsum(i, self.re_pass, ti.Vector.zero(self.real, self.dim + 5), self._pair_dsurf)
+                acc = self.nsum(i, self.const.re_pass, ti.Vector.zero(self.real, self.dim + 5), self._pair_dsurf)
                 self.row_room[i] = ti.cast(acc[self.dim + 3], ti.i32)
                 self.fluid_near[i] = ti.cast(acc[self.dim + 4], ti.i32)
                 ni = acc[0]
                 f = ti.Vector.zero(self.real, self.dim)
                 for a in ti.static(range(self.dim)):
-                    f[a] = self.c_grad * acc[1 + a]
+                    f[a] = self.const.c_grad * acc[1 + a]
                 self.nd[i] = ni
                 self.fnorm[i] = f.norm()
-                self.div[i] = self.c_grad * acc[self.dim + 1]
-                if ti.static(self.div_relax < 1.0):
-                    self.div[i] -= (1.0 - self.div_relax) * self.div_left[i]
+                self.div[i] = self.const.c_grad * acc[self.dim + 1]
+                if ti.static(self.const.div_relax < 1.0):
+                    self.div[i] -= (1.0 - self.const.div_relax) * self.div_left[i]
                 s = 0
-                if ti.static(self.count_low > 0):
-                    if acc[self.dim + 2] < self.count_low:
+                if ti.static(self.const.count_low > 0):
+                    if acc[self.dim + 2] < self.const.count_low:
                         s = 1
-                if ni < self.n_low:
+                if ni < self.const.n_low:
                     s = 1
-                elif ni < self.n_high and self.fnorm[i] > self.alpha:
+                elif ni < self.const.n_high and self.fnorm[i] > self.const.alpha:
                     s = 1
                 self.surf[i] = s
 
@@ -425,7 +398,7 @@ class MPSSolver:
         for i in range(self.n):
             unk = 0
             dirichlet = self.surf[i]
-            if ti.static(self.spp):
+            if ti.static(self.const.spp):
                 if self.kind[i] == FLUID:
                     dirichlet = 0           # free-surface fluid is solved for, against its space potential particle
             if self.active[i] and dirichlet == 0 and self.cav[i] == 0:
@@ -434,8 +407,8 @@ class MPSSolver:
                 elif self.kind[i] == WALL:
                     if self.fluid_near[i] > 0:
                         unk = 1
-                        if ti.static(self.wall_bulk):     # only fluid off the free surface counts
-                            if self.nsum(i, self.re_pass, 0, self._pair_bulk) == 0:
+                        if ti.static(self.const.wall_bulk):     # only fluid off the free surface counts
+                            if self.nsum(i, self.const.re_pass, 0, self._pair_bulk) == 0:
                                 unk = 0
             self.row_of[i] = unk
         ti.loop_config(serialize=True)
@@ -456,7 +429,7 @@ class MPSSolver:
                     self.row_of[i] = -1
             self.pcg.nrows[None] = m
             self.stats[S_NROWS] = m
-        rho, g = self.rho, self.gamma
+        rho, g = self.const.rho, self.const.gamma
         ti.loop_config(serialize=self.serial)
         for r in range(self.pcg.nrows[None]):
             i = self.part_of[r]
@@ -469,14 +442,14 @@ class MPSSolver:
                 j = self.grid.nbr[i, k]
                 if self.kind[j] != DUMMY and self.active[j]:
                     dist = (self.x[j] - xi).norm()
-                    if dist < self.re_n and self.surf[j] == 1:
+                    if dist < self.const.re_n and self.surf[j] == 1:
                         near_surface = 1
-                    if dist < self.re_lap:
+                    if dist < self.const.re_lap:
                         # a participating neighbour: an unknown, or Dirichlet (surface) at P = 0;
                         # walls that are neither (no fluid near) are left out like dummies
                         rj = self.row_of[j]
                         if rj >= 0 or self.surf[j] == 1 or self.cav[j] == 1:
-                            w = self.c_lap * w_ti(dist, self.re_lap)
+                            w = self.const.c_lap * w_ti(dist, self.const.re_lap)
                             diag += w
                             if rj >= 0 and rj < r:           # lower entries from the front
                                 self.pcg.col[lo] = rj
@@ -490,35 +463,35 @@ class MPSSolver:
             self.pcg.ubeg[r] = up
             gi = g
             if self.kind[i] == WALL:
-                gi = self.wall_gamma
-            dn = self.nd[i] - self.n0
-            if ti.static(self.density_compression_only):
+                gi = self.const.wall_gamma
+            dn = self.nd[i] - self.const.n0
+            if ti.static(self.const.density_compression_only):
                 dn = ti.max(dn, 0.0)
-            if ti.static(self.density_interior):
+            if ti.static(self.const.density_interior):
                 if near_surface:
                     dn = ti.max(dn, 0.0)
-            if ti.static(self.spp):
-                deficit = self.n0 - self.nd[i]
+            if ti.static(self.const.spp):
+                deficit = self.const.n0 - self.nd[i]
                 if self.kind[i] == FLUID and deficit > 0.0:
                     # space potential particle: one neighbour at P = 0 of weight n0 - n*_i fills the missing
                     # number density (a Dirichlet term on the diagonal); a deficit is missing neighbours,
                     # not expansion, so it leaves the density term
-                    diag += self.c_lap * deficit
+                    diag += self.const.c_lap * deficit
                     dn = ti.max(dn, 0.0)
             self.pcg.diag[r] = diag * (1.0 + 1e-12)
             isolated = diag == 0.0        # no neighbour takes part (e.g. a particle pushed into a wall): P = 0
-            src = (1.0 - gi) * rho / dt * self.div[i] - gi * rho / (dt * dt) * dn / self.n0
+            src = (1.0 - gi) * rho / dt * self.div[i] - gi * rho / (dt * dt) * dn / self.const.n0
             self.pcg.b[r] = -src
-            if ti.static(self.c_sound > 0.0):
+            if ti.static(self.const.c_sound > 0.0):
                 # quasi-compressibility: (Q - P^n)/((1 + kappa) (c dt)^2) joins the sign-flipped row,
                 # Q = P + kappa (P - P^n) the corrector's pressure, kappa = l/(c dt) its bulk viscosity
-                kc = 1.0 / ((1.0 + self._kappa(dt)) * self.c_sound * self.c_sound * dt * dt)
+                kc = 1.0 / ((1.0 + self._kappa(dt)) * self.const.c_sound * self.const.c_sound * dt * dt)
                 self.pcg.diag[r] += kc
                 self.pcg.b[r] += kc * self.p_th[i]
             if isolated:
                 self.pcg.diag[r] = 1.0
                 self.pcg.b[r] = 0.0
-            self.pcg.x[r] = ti.max(self.p[i], 0.0) if ti.static(self.zero_negative) else self.p[i]
+            self.pcg.x[r] = ti.max(self.p[i], 0.0) if ti.static(self.const.zero_negative) else self.p[i]
 
     @ti.kernel
     def _mark_tension(self) -> ti.i32:
@@ -544,24 +517,24 @@ class MPSSolver:
                     self._flag_nan(i, 2)
             else:
                 self.p[i] = 0.0
-            if ti.static(self.c_sound > 0.0):
+            if ti.static(self.const.c_sound > 0.0):
                 kap = self._kappa(dt)
                 self.p_th[i] = (self.p[i] + kap * self.p_th[i]) / (1.0 + kap) if r >= 0 else 0.0
 
     @ti.func
     def _kappa(self, dt):
         """The bulk viscosity's share kappa = l/(c dt) of the quasi-compressible PPE."""
-        return self.acoustic_len / (self.c_sound * dt)
+        return self.const.acoustic_len / (self.const.c_sound * dt)
 
     @ti.func
     def _grad_weight(self, r):
         """g(r) of the gradient C sum (P_j + P_i) r_ij g(r): W(r)/r^2 (eq. 4), or sqrt(re/r - 1)/r."""
         g = 0.0
-        if ti.static(self.grad_sqrt):
-            if r < self.re_grad:
-                g = ti.sqrt(self.re_grad / r - 1.0) / r
+        if ti.static(self.const.grad_sqrt):
+            if r < self.const.re_grad:
+                g = ti.sqrt(self.const.re_grad / r - 1.0) / r
         else:
-            g = w_ti(r, self.re_n) / (r * r)
+            g = w_ti(r, self.const.re_n) / (r * r)
         return g
 
     @ti.func
@@ -573,18 +546,18 @@ class MPSSolver:
         that take part in the PPE (unknowns and P = 0 particles); the lattice constant instead where
         det(C M_i) < CORR_DET_MIN (too few neighbours to fix a gradient)."""
         g = ti.Vector.zero(self.real, self.dim)
-        if ti.static(self.gradient_corrected):
+        if ti.static(self.const.gradient_corrected):
             acc = self._corrected_sums(i)
             g = self._corrected_gradient(acc)
-            if ti.static(self.corr_repel):
+            if ti.static(self.const.corr_repel):
                 # repulsion by the local excess P_i - Pmin_i >= 0 (Koshizuka's 'min' offset): it keeps
                 # particles apart without a pre-stress that grows with the absolute pressure
-                pmin = ti.min(self.p[i], self.nmin(i, self.re_grad, 1e30, self._pair_pmin))
+                pmin = ti.min(self.p[i], self.nmin(i, self.const.re_grad, 1e30, self._pair_pmin))
                 for a in ti.static(range(self.dim)):
-                    g[a] += self.c_gradp * (self.p[i] - pmin) * acc[self.dim * (self.dim + 1) + a]
+                    g[a] += self.const.c_gradp * (self.p[i] - pmin) * acc[self.dim * (self.dim + 1) + a]
         else:
             g = self._lattice_gradient(i)
-            if ti.static(self.surface_mirror):
+            if ti.static(self.const.surface_mirror):
                 if self.surf[i]:
                     g = self._mirror_normal(i, g)
         return g
@@ -593,7 +566,7 @@ class MPSSolver:
     def _mirror_normal(self, i, g):
         """Surface particle: g + (g.e) e, e = F/|F| its outward normal (eq. 8). Its neighbourhood is the
         half below the surface; neighbours mirrored across it would double the normal component."""
-        f = self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+        f = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
         nrm = f.norm()
         res = g
         if nrm > 0.0:
@@ -603,7 +576,7 @@ class MPSSolver:
 
     @ti.func
     def _corrected_sums(self, i):
-        return self.nsum(i, self.re_grad, ti.Vector.zero(self.real, self.dim * (self.dim + 2)), self._pair_grad_corr)
+        return self.nsum(i, self.const.re_grad, ti.Vector.zero(self.real, self.dim * (self.dim + 2)), self._pair_grad_corr)
 
     @ti.func
     def _corrected_gradient(self, acc):
@@ -614,10 +587,10 @@ class MPSSolver:
         for a in ti.static(range(self.dim)):
             b[a] = acc[a]
             for c in ti.static(range(self.dim)):
-                mat[a, c] = self.c_gradp * acc[self.dim * (a + 1) + c]
-        g = self.c_gradp * b
+                mat[a, c] = self.const.c_gradp * acc[self.dim * (a + 1) + c]
+        g = self.const.c_gradp * b
         if mat.determinant() > CORR_DET_MIN:
-            g = mat.inverse() @ (self.c_gradp * b)
+            g = mat.inverse() @ (self.const.c_gradp * b)
         return g
 
     @ti.func
@@ -625,11 +598,11 @@ class MPSSolver:
         g = ti.Vector.zero(self.real, self.dim)
         pi = ti.max(self.p[i], 0.0)
         offset = pi
-        if ti.static(self.gradient_min):
-            offset = -ti.min(pi, self.nmin(i, self.re_grad, 1e30, self._pair_pmin))
-        both = self.nsum(i, self.re_grad, ti.Vector.zero(self.real, 2 * self.dim), self._pair_grad_shape)
+        if ti.static(self.const.gradient_min):
+            offset = -ti.min(pi, self.nmin(i, self.const.re_grad, 1e30, self._pair_pmin))
+        both = self.nsum(i, self.const.re_grad, ti.Vector.zero(self.real, 2 * self.dim), self._pair_grad_shape)
         for a in ti.static(range(self.dim)):
-            g[a] = self.c_gradp * (both[a] + offset * both[self.dim + a])
+            g[a] = self.const.c_gradp * (both[a] + offset * both[self.dim + a])
         return g
 
     @ti.func
@@ -641,7 +614,7 @@ class MPSSolver:
             dp = self.p[j] - self.p[i]
             for a in ti.static(range(self.dim)):
                 res[a] = dp * rij[a] * gr
-                if ti.static(self.corr_repel):       # sum r_ij g(r): only the repulsion uses it
+                if ti.static(self.const.corr_repel):       # sum r_ij g(r): only the repulsion uses it
                     res[self.dim * (self.dim + 1) + a] = rij[a] * gr
                 for c in ti.static(range(self.dim)):
                     res[self.dim * (a + 1) + c] = rij[a] * rij[c] * gr
@@ -661,7 +634,7 @@ class MPSSolver:
 
     @ti.func
     def _pair_lap_p(self, i, j, rij, r):
-        return (self.p[j] - self.p[i]) * w_ti(r, self.re_lap)
+        return (self.p[j] - self.p[i]) * w_ti(r, self.const.re_lap)
 
     @ti.kernel
     def _operators_of_p(self):
@@ -673,7 +646,7 @@ class MPSSolver:
             self.row_of[i] = 0 if self.active[i] and self.kind[i] != DUMMY else -1
         for i in range(self.n):
             if self.active[i] and self.kind[i] != DUMMY:
-                self.div[i] = self.c_lap * self.nsum(i, self.re_lap, 0.0, self._pair_lap_p)
+                self.div[i] = self.const.c_lap * self.nsum(i, self.const.re_lap, 0.0, self._pair_lap_p)
                 self.dv[i] = self._grad_p(i)
 
     def operators_of(self, phi):
@@ -707,23 +680,23 @@ class MPSSolver:
     @ti.func
     def _pair_div_v(self, i, j, rij, r):
         """Divergence term of the velocity: (u_j - u_i).(r_j - r_i) W / r^2 (scaled by D/n0 outside)."""
-        return (self.v[j] - self.v[i]).dot(rij) * w_ti(r, self.re_n) / (r * r)
+        return (self.v[j] - self.v[i]).dot(rij) * w_ti(r, self.const.re_n) / (r * r)
 
     @ti.func
     def _pair_crowd(self, i, j, rij, r):
-        return rij * w_ti(r, self.re_n) / (r * r)
+        return rij * w_ti(r, self.const.re_n) / (r * r)
 
     @ti.func
     def _pair_collide(self, i, j, rij, r):
         dv = ti.Vector.zero(self.real, self.dim)
-        if r < self.col_dist and r > 0:
+        if r < self.const.col_dist and r > 0:
             e = rij / r
             vr = (self.v[j] - self.v[i]).dot(e)
             if vr < 0.0:
                 share = 0.5
                 if self.kind[j] != FLUID:
                     share = 1.0
-                dv = share * (1.0 + self.restitution) * vr * e
+                dv = share * (1.0 + self.const.restitution) * vr * e
         return dv
 
     @ti.kernel
@@ -733,7 +706,7 @@ class MPSSolver:
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             if self.active[i] and self.kind[i] == FLUID:
-                self.dv[i] = -dt / self.rho * self._grad_p(i)
+                self.dv[i] = -dt / self.const.rho * self._grad_p(i)
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             if self.active[i] and self.kind[i] == FLUID:
@@ -745,27 +718,27 @@ class MPSSolver:
         """Pair collisions (pairs closer than collision_distance that approach exchange momentum with
         the restitution), particle shifting, and the divergence the step leaves (each if selected)."""
         dt = ti.cast(dt_, self.real)
-        if ti.static(self.collision):
+        if ti.static(self.const.collision):
             ti.loop_config(serialize=self.serial)
             for i in range(self.n):
                 if self.active[i] and self.kind[i] == FLUID:
-                    self.dv[i] = self.nsum(i, self.col_dist, ti.Vector.zero(self.real, self.dim),
+                    self.dv[i] = self.nsum(i, self.const.col_dist, ti.Vector.zero(self.real, self.dim),
                                            self._pair_collide)
             ti.loop_config(serialize=self.serial)
             for i in range(self.n):
                 if self.active[i] and self.kind[i] == FLUID:
                     self.v[i] += self.dv[i]
                     self.x[i] += dt * self.dv[i]
-        if ti.static(self.shifting > 0.0):
+        if ti.static(self.const.shifting > 0.0):
             # particle shifting: dr_i = -beta l0^2 (D/n0) sum_j r_ij W / r^2 (away from crowding);
             # surface particles move only along the surface (component along F removed)
             ti.loop_config(serialize=self.serial)
             for i in range(self.n):
                 if self.active[i] and self.kind[i] == FLUID:
-                    sh = self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_crowd)
-                    d = -self.shifting * self.l0 * self.l0 * self.c_grad * sh
+                    sh = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_crowd)
+                    d = -self.const.shifting * self.l0 * self.l0 * self.const.c_grad * sh
                     if self.surf[i]:
-                        f = self.c_grad * self.nsum(i, self.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+                        f = self.const.c_grad * self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
                         nrm = f.norm()
                         if nrm > 0:
                             e = f / nrm
@@ -775,14 +748,14 @@ class MPSSolver:
             for i in range(self.n):
                 if self.active[i] and self.kind[i] == FLUID:
                     self.x[i] += self.dv[i]
-        if ti.static(self.div_relax < 1.0):
+        if ti.static(self.const.div_relax < 1.0):
             # the divergence the step leaves, at the corrected positions: the next PPE takes the fraction
             # beta of it, and all of what changes after (the predictor, particles closing in)
             ti.loop_config(serialize=self.serial)
             for i in range(self.n):
                 self.div_left[i] = 0.0
                 if self.active[i] and self.kind[i] != DUMMY:
-                    self.div_left[i] = self.c_grad * self.nsum(i, self.re_n, 0.0, self._pair_div_v)
+                    self.div_left[i] = self.const.c_grad * self.nsum(i, self.const.re_n, 0.0, self._pair_div_v)
 
     @ti.kernel
     def _check_and_measure(self, x_face_: ti.f64):
@@ -809,10 +782,10 @@ class MPSSolver:
                     self.stats[S_NDSUM] += self.nd[i]
                     self.stats[S_NFLUID] += 1.0
                     self.stats[S_NSURF] += ti.cast(self.surf[i], self.real)
-                    if ti.static(self.has_dam):
+                    if ti.static(self.const.has_dam):
                         if xi[0] > x_face:
                             self.stats[S_NDOWN] += 1.0
-                        if ti.abs(xi[0] - x_face) < 0.5 * self.band:
+                        if ti.abs(xi[0] - x_face) < 0.5 * self.const.band:
                             self.stats[S_FLUX] += self.v[i][0]
         # largest displacement since the neighbour list was built, and the active count
         self.stats[S_DISP] = 0.0
@@ -854,8 +827,8 @@ class MPSSolver:
         d = (self.x[i] - self.probe_x[q]).norm()
         if self.kind[i] == FLUID and self.surf[i] == 0:
             res[2] = ti.min(res[2], d)
-        if d < self.re_n:
-            w = w_ti(d, self.re_n)
+        if d < self.const.re_n:
+            w = w_ti(d, self.const.re_n)
             res[0] += w
             res[1] += w * self.p[i]
         return res
@@ -869,8 +842,8 @@ class MPSSolver:
         d = self.x[i] - self.probe_x[q]
         dn = ti.abs(self.x[i][ax] - self.probe_plane[q])
         d[ax] = 0.0
-        if dn < self.re_n and d.norm() <= self.probe_half[q]:
-            w = w_ti(dn, self.re_n)
+        if dn < self.const.re_n and d.norm() <= self.probe_half[q]:
+            w = w_ti(dn, self.const.re_n)
             res[0] += w
             res[1] += w * self.p[i]
         return res
@@ -903,8 +876,8 @@ class MPSSolver:
             half = self.probe_half[q]
             if half > 0:
                 # the face's box of cells; particles may have moved up to half the skin from their cell
-                ext = ti.Vector.zero(self.real, self.dim) + (half + self.re_n + self.l0)
-                ext[self.probe_axis[q]] = self.re_n + self.l0
+                ext = ti.Vector.zero(self.real, self.dim) + (half + self.const.re_n + self.l0)
+                ext[self.probe_axis[q]] = self.const.re_n + self.l0
                 c_lo = self.grid.cell_coord(self.probe_x[q] - ext)
                 c_hi = self.grid.cell_coord(self.probe_x[q] + ext)
                 acc = self._cells_reduce(q, c_lo, c_hi, ti.Vector([0.0, 0.0], dt=self.real), self._add_face)
@@ -927,7 +900,7 @@ class MPSSolver:
     def predictor(self, dt, t_new):
         """u* = u + dt (nu lap u + g), r* = r + dt u* (eq. 5 for lap u), and the dam's motion to t_new (eq. 9)."""
         drop = speed = 0.0
-        if self.has_dam:
+        if self.const.has_dam:
             drop, speed = self.dam.drop(t_new), self.dam.speed(t_new)
         self._predict(dt, drop, speed)
 
@@ -943,7 +916,7 @@ class MPSSolver:
         """PCG solve of the PPE; with negative_pressure = 'zero' the tension is set to P = 0 and the PPE
         solved again. Returns (CG iterations, residual, converged)."""
         iters, res, conv = self.pcg.solve()
-        if self.zero_negative and self._mark_tension() > 0:
+        if self.const.zero_negative and self._mark_tension() > 0:
             # the sign-flipped PPE is an M-matrix: with the tension set to P = 0 the other unknowns
             # can only rise, so one re-solve leaves no P < 0 (up to the CG tolerance)
             self._assemble(dt)
@@ -956,13 +929,13 @@ class MPSSolver:
         """u = u* - dt/rho grad P (eq. 4), then the collisions and shifting selected, then the checks and
         the step's measures."""
         self._correct(dt)
-        if self.collision or self.shifting > 0.0 or self.div_relax < 1.0:
+        if self.const.collision or self.const.shifting > 0.0 or self.const.div_relax < 1.0:
             self._collide_and_shift(dt)
-        self._check_and_measure(self.x_face)
+        self._check_and_measure(self.const.x_face)
 
     def probes(self):
         """Probe (and sensor) pressures and the nearest fluid particle to each probe."""
-        if self.has_probes:
+        if self.const.has_probes:
             self._probes()
             if self.has_sensors:
                 self._sensors()
@@ -984,7 +957,7 @@ class MPSSolver:
         clock.lap("ppe_solve")
         self.corrector(dt)
         clock.lap("corrector")
-        if self.has_probes:
+        if self.const.has_probes:
             self.probes()
             clock.lap("probes")
         s = self.stats.to_numpy()
@@ -995,11 +968,11 @@ class MPSSolver:
                    cg_residual=res, cg_converged=conv, n_surface=int(s[S_NSURF]),
                    n_fluid_active=int(s[S_NFLUID]), n_escaped=int(s[S_ESCAPED]),
                    umax=float(s[S_UMAX]), n_unknowns=int(s[S_NROWS]), p_abs_max=float(s[S_PMAX]),
-                   nd_mean=float(s[S_NDSUM]) / max(1.0, float(s[S_NFLUID])) / self.n0)
-        if self.has_dam:
+                   nd_mean=float(s[S_NDSUM]) / max(1.0, float(s[S_NFLUID])) / self.const.n0)
+        if self.const.has_dam:
             out["n_down"] = int(s[S_NDOWN])
-            out["flux"] = float(s[S_FLUX]) * self.l0 ** self.dim / self.band
-        if self.has_probes:
+            out["flux"] = float(s[S_FLUX]) * self.l0 ** self.dim / self.const.band
+        if self.const.has_probes:
             k = len(self.case.probes)
             out["probe_p"] = s[N_STATS:N_STATS + k].copy()
             out["probe_dmin"] = s[N_STATS + self.n_pr:N_STATS + self.n_pr + k].copy()
@@ -1021,8 +994,8 @@ class MPSSolver:
         if not self.list_valid:
             return False
         s = self.last_stats
-        speed = s[S_UMAX] + self.gravity * dt
-        if self.has_dam:
+        speed = s[S_UMAX] + self.const.gravity * dt
+        if self.const.has_dam:
             speed = max(speed, self.dam.speed(self.t + dt), self.dam.speed(self.t))
         move = 1.5 * dt * speed
         return s[S_DISP] + move < self.half_skin and int(s[S_NACTIVE]) == self.n_built
@@ -1063,7 +1036,7 @@ class MPSSolver:
                 f"{self.case.domain.max_escaped_fraction}: the flow is blown apart (largest |p| "
                 f"{o['p_abs_max']:.3g} Pa); lower time.dt / time.courant_target or model.gamma")
         if tm.adaptive:
-            dt_new = min(tm.dt, tm.courant_target * self.l0 / max(o["umax"], 1e-30), self.dt_viscous, self.dt_body)
+            dt_new = min(tm.dt, tm.courant_target * self.l0 / max(o["umax"], 1e-30), self.const.dt_viscous, self.const.dt_body)
             if dt_new < tm.dt_min:
                 self._pressure_runaway(o)
                 raise SimulationError(
@@ -1101,7 +1074,7 @@ class MPSSolver:
         kind = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy"}[int(self.parts.kind[i])]
         raise SimulationError(
             f"the pressure ran away at t = {o['t']:.5f} s (step {self.steps}): largest |p| = {p[i]:.4g} Pa = "
-            f"{p[i] / scale:.3g} rho g H (H = {scale / (self.rho * self.gravity):.4g} m) at ({where}) m, {kind} "
+            f"{p[i] / scale:.3g} rho g H (H = {scale / (self.const.rho * self.const.gravity):.4g} m) at ({where}) m, {kind} "
             f"particle {i}; the largest speed ({o['umax']:.3g} m/s, Courant number {o['courant']:.3g}) follows "
             f"from it. A smaller dt will not help: the pressure model is unstable here (see the model options "
             f"model.divergence_relaxation and model.negative_pressure)")
