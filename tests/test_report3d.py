@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from taichi_mps.analysis.report3d import PANEL_PX, make_report_3d, p1_peaks
+from taichi_mps.analysis.report3d import FIG10_TIMES, _panel_figure, make_report_3d, p1_peaks
 from taichi_mps.apps.sweep import parse_params, sweep
 
 from helpers import CASES
@@ -41,9 +41,25 @@ def test_report_3d_writes_its_figures_and_tables(tiny_report_3d):
         assert f in files and (out / f).stat().st_size > 0, f
     from PIL import Image
     img = np.asarray(Image.open(out / "fig10_flow.png"))
-    # four moments (columns) of PANEL_PX each; water is drawn (coloured pixels, not only white and grey)
-    assert img.shape[1] == 4 * PANEL_PX
+    # water is drawn (coloured pixels, not only white and grey)
     assert (np.ptp(img.reshape(-1, 3).astype(int), axis=1) > 60).any()
+
+
+def test_side_view_panels_have_axes_in_metres_framing_the_tank(tiny_report_3d, tmp_path):
+    from taichi_mps.analysis.report import load_sweep
+    from taichi_mps.render.frames3d import tank_renderer
+    runs = load_sweep(tiny_report_3d[0])
+    c = runs[0].case
+    side = tank_renderer(c, 200000, view="side", vmin=0.0, vmax=2.0, label="m/s", width_px=96)
+    lims = _panel_figure(tmp_path / "side.png", side, runs, FIG10_TIMES[:2], lambda s: s["p"], "Pa", True)
+    assert len(lims) == 2 and all(len(row) == 2 for row in lims)       # a row per run, a column per time
+    (x0, x1), (y0, y1) = lims[0][0]
+    lo, hi = c.tank_box()
+    # the framed box is the tank plus its wall layers and one l0: the tank inside, within a wall's
+    # thickness plus 2 l0 on each side (pixel rounding of the picture's height: one pixel)
+    pad = c.wall_thickness + 2 * c.domain.l0
+    assert x0 < lo[0] and x1 > hi[0] and x0 > lo[0] - pad and x1 < hi[0] + pad
+    assert y0 < lo[1] and y1 > hi[1] and y0 > lo[1] - pad - 1 / side.px_per_unit and y1 < hi[1] + pad
 
 
 def test_report_3d_rows_are_the_run_summaries(tiny_report_3d):

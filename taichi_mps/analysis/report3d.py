@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from taichi_mps.analysis.measures import IMPACT_WINDOW
-from taichi_mps.analysis.report import _fmt, _plt, _save, load_sweep, run_measures
+from taichi_mps.analysis.report import DPI, _fmt, _plt, _save, load_sweep, run_measures
+from taichi_mps.render.frames import PRESSURE_COLORMAP
 
 FIG10_TIMES = (0.15, 0.3, 0.45, 0.6)
 PANEL_PX = 320                 # width of one rendered panel
@@ -65,29 +66,42 @@ def read_2d_summary(path):
         return {round(float(r["T"]), 6): r for r in csv.DictReader(f)}
 
 
-def _panels(renderer, runs, times, value):
-    """Rows of rendered panels (one row per run), stacked into one image."""
-    rows = []
-    for r in runs:
-        imgs = []
-        for t in times:
+def _panel_figure(path, renderer, runs, times, value, colour_label, axes_in_metres):
+    """One row per run, one column per moment: each panel the renderer's picture (its own colour
+    band cut off), titled with T and t, under one colour bar. Side views get x and y axes in
+    metres (orthographic: the picture's pixels are a length scale); perspective views have none.
+    Returns the panels' (x limits, y limits) in metres, row by row."""
+    import matplotlib as mpl
+    plt = _plt()
+    ph, w = renderer.plot_height, renderer.width
+    u0, v1, ppm = renderer._u0, renderer._v1, renderer.px_per_unit
+    extent = (u0, u0 + w / ppm, v1 - ph / ppm, v1)
+    nr, nc = len(runs), len(times)
+    pw = 2.6
+    fig, axes = plt.subplots(nr, nc, figsize=(pw * nc + 1.0, pw * ph / w * nr + 0.9), squeeze=False,
+                             layout="constrained")
+    for i, r in enumerate(runs):
+        for j, t in enumerate(times):
             s = r.snapshot_at(t)
-            imgs.append(renderer.render(s["x"], s["kind"], value(s), s["active"], float(s["t"]),
-                                        is_dam=s["is_dam"]))
-        rows.append(np.concatenate(imgs, axis=1))
-    return np.concatenate(rows, axis=0)
-
-
-def _write_png(path, img):
-    from PIL import Image
-    Image.fromarray(img).save(path, format="PNG", optimize=True)
-
-
-def _label_rows(img, labels, row_h, scale=2):
-    from taichi_mps.render.frames import draw_text
-    for k, lab in enumerate(labels):
-        draw_text(img, lab, 6, k * row_h + 6, scale, (0, 0, 0))
-    return img
+            img = renderer.render(s["x"], s["kind"], value(s), s["active"], float(s["t"]),
+                                  is_dam=s["is_dam"])[:ph]
+            ax = axes[i][j]
+            ax.imshow(img, extent=extent, interpolation="nearest")
+            ax.set_title(f"T = {r.T:g} s, t = {float(s['t']):.3f} s", fontsize=8)
+            if axes_in_metres:
+                ax.set_xlabel("x [m]", fontsize=7)
+                ax.set_ylabel("y [m]", fontsize=7)
+                ax.tick_params(labelsize=6)
+            else:
+                ax.set_axis_off()
+    sm = mpl.cm.ScalarMappable(norm=mpl.colors.Normalize(renderer.vmin, renderer.vmax),
+                               cmap=PRESSURE_COLORMAP)
+    cb = fig.colorbar(sm, ax=axes, shrink=0.8, pad=0.01)
+    cb.set_label(colour_label, fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return [[(ax.get_xlim(), ax.get_ylim()) for ax in row] for row in axes]
 
 
 def make_report_3d(sweep_dir: Path, out: Path, compare_2d=None):
@@ -136,11 +150,10 @@ def make_report_3d(sweep_dir: Path, out: Path, compare_2d=None):
         persp = tank_renderer(c0, n, view="perspective", width_px=PANEL_PX)
         side = tank_renderer(c0, n, view="side", vmin=0.0, vmax=2.0, label="m/s", width_px=PANEL_PX)
         rs = [r for r, _ in done]
-        labels = [f"T = {r.T:g} s" for r in rs]
-        img = _panels(persp, rs, FIG10_TIMES, lambda s: s["p"])
-        _write_png(out / "fig10_flow.png", _label_rows(img, labels, persp.height))
-        img = _panels(side, rs, FIG10_TIMES, lambda s: np.linalg.norm(s["v"], axis=1))
-        _write_png(out / "fig10_side.png", _label_rows(img, labels, side.height))
+        _panel_figure(out / "fig10_flow.png", persp, rs, FIG10_TIMES, lambda s: s["p"],
+                      "pressure [Pa] (perspective view, walls on the camera's side left out)", False)
+        _panel_figure(out / "fig10_side.png", side, rs, FIG10_TIMES, lambda s: np.linalg.norm(s["v"], axis=1),
+                      "speed [m/s] (side view, orthographic)", True)
         files += ["fig10_flow.png", "fig10_side.png"]
 
     # Fig. 11 analogue
