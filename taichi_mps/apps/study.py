@@ -269,7 +269,7 @@ def write_accuracy(results, out, workers):
 
     L = ["# Accuracy against run time", "",
          "Made by `taichi-mps study accuracy --out renders/accuracy` (runs in `runs/accuracy`). Each configuration "
-         f"ran in its own process on 1 thread, {workers} at a time on this machine's cores. The dam break is "
+         f"ran in its own process on 1 thread, {workers} at a time. The dam break is "
          "`cases/dam_break_2d.toml` with adaptive dt; the still tank is `cases/hydrostatic_2d.toml` run to "
          f"{HYDRO_END:g} s, its floor pressure averaged over the last {NOISE_WINDOW:g} s. f32 runs only with "
          f"CG tolerances >= {F32_MIN_TOL:g} (f32 cannot reach a smaller relative residual). Errors are relative; "
