@@ -152,6 +152,12 @@ class Model:
                                    doc="quasi-compressibility's bulk viscosity zeta = rho c l, l = this x H: the "
                                        "corrector's pressure is P + zeta (P - P^n)/(rho c^2 dt), which damps the "
                                        "sound waves of the reservoir (0 = none)")
+    density_memory: bool = _opt(True,
+                                doc="quasi-compressibility: whether the equation-of-state pressure P^n keeps the density "
+                                    "term's share of each step's solution (true: P^(n+1) = (Q + kappa P^n)/(1 + kappa), "
+                                    "so the density error is integrated into P like an integral controller); false: "
+                                    "P^(n+1) = P^n - rho c^2 dt div u^(n+1), and the density term corrects only the "
+                                    "step it is solved in")
     gradient: str = _opt("sum", choices=("sum", "min", "corrected", "corrected_min"),
                          doc="pressure gradient: 'sum' = paper eq. 4 (P_j + P_i); 'min' = Koshizuka (P_j - Pmin_i); "
                              "'corrected' = (P_j - P_i) with each particle's correction matrix, exact for a linear "

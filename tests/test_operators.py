@@ -446,6 +446,48 @@ def test_quasi_compressible_step_updates_the_equation_of_state_pressure(precisio
     assert rows.sum() > 300
 
 
+@pytest.mark.parametrize("precision,rtol", [("f64", 1e-9), ("f32", 2e-3)])
+def test_density_memory_off_leaves_the_density_term_out_of_the_equation_of_state(precision, rtol):
+    """model.density_memory = false: the same rows and the same solution Q as with memory, but
+    P^(n+1) lacks the density term's share rho c^2 gamma_i (dt div u*_i + (n*_i - n0)/n0) of
+    (Q - P^n)/(1 + kappa), so P^(n+1) - P^n = -rho c^2 dt div u^(n+1) (docs/pressure.md). Exact up to
+    round-off: f64 1e-9 relative to the largest P; f32 2e-3, since the share is a difference of terms
+    of rho c^2 = 3.9e5 Pa times O(1e-3) whose f32 rounding is about 3e-8 x 3.9e5 = 0.01 Pa per term."""
+    out = {}
+    for mem in (True, False):
+        s = MPSSolver(block_case([0.1, 0.0], [0.3, 0.2], l0=0.01, model__density_memory=mem,
+                                 model__gamma=0.01, model__density_source="full", solver__precision=precision,
+                                 solver__cg_tol=1e-10 if precision == "f64" else 1e-6))
+        # the same state in both: the block squeezed by 2 % about its centre (n* > n0) and moving
+        # with a velocity whose divergence is not zero, so both shares of the density term count
+        x = s.x.to_numpy()
+        fl = s.parts.kind == 0
+        x[fl] = 0.2 + (x[fl] - 0.2) * 0.98
+        v = np.zeros_like(x)
+        v[fl, 0] = 0.05 * np.sin(20.0 * x[fl, 1])
+        v[fl, 1] = -0.02 * (x[fl, 1] - 0.1)
+        s.x.from_numpy(x.astype(s.np_real))
+        s.v.from_numpy(v.astype(s.np_real))
+        dt = 1e-4
+        s.neighbours(dt)
+        s.predictor(dt, dt)
+        s.density_surface()
+        s.assemble(dt)
+        s.solve_pressure(dt)
+        out[mem] = dict(p=s.p.to_numpy(), pth=s.p_th.to_numpy(), div=s.div.to_numpy(), nd=s.nd.to_numpy(),
+                        rows=s.row_of.to_numpy() >= 0, dt=dt, n0=s.const.n0, c=s.const.c_sound)
+    a, b = out[True], out[False]
+    np.testing.assert_array_equal(a["rows"], b["rows"])
+    np.testing.assert_array_equal(a["p"], b["p"])           # the rows do not depend on the option
+    rows = a["rows"] & (s.parts.kind == 0)                   # fluid rows: gamma = 0.01 (walls: wall_gamma = 0)
+    share = 1000.0 * a["c"] ** 2 * 0.01 * (a["dt"] * a["div"] + (a["nd"] - a["n0"]) / a["n0"])
+    scale = np.abs(a["pth"]).max()
+    assert np.abs(share[rows]).max() > 1e-3 * scale          # the test can see the difference
+    np.testing.assert_allclose(a["pth"][rows] - b["pth"][rows], share[rows], rtol=0, atol=rtol * scale)
+    walls = a["rows"] & (s.parts.kind != 0)
+    np.testing.assert_allclose(a["pth"][walls], b["pth"][walls], rtol=0, atol=rtol * scale)
+
+
 def test_hydrostatic_start_is_rho_g_depth():
     """The quasi-compressible start: P = rho g (top - y) for each fluid particle, top its block's surface,
     and for a wall particle within max(re_n, re_lap) of a block; exact values (two blocks, tops 0.2 and

@@ -51,6 +51,7 @@ class Constants:
     div_relax: float         # beta
     c_sound: float           # quasi-compressibility's c (0: incompressible)
     acoustic_len: float      # its damping length l
+    density_memory: bool     # P^n keeps the density term's share of the solution
     zero_negative: bool      # negative_pressure = 'zero'
     spp: bool                # free_surface = 'spp'
     # ---- free surface
@@ -104,7 +105,7 @@ class Constants:
             density_interior=m.density_source == "interior",
             wall_bulk=m.wall_unknowns == "bulk",
             div_relax=m.divergence_relaxation,
-            c_sound=case.sound_speed, acoustic_len=case.acoustic_length,
+            c_sound=case.sound_speed, acoustic_len=case.acoustic_length, density_memory=m.density_memory,
             zero_negative=m.negative_pressure == "zero", spp=m.free_surface == "spp",
             n_low=m.surface_n_low * n0, n_high=m.surface_n_high * n0, alpha=m.surface_alpha,
             count_low=m.surface_count * max_lattice_neighbours(D, m.re_n, 1.0),

@@ -114,6 +114,7 @@ class MPSSolver:
         self.surf = ti.field(ti.i32, N)
         self.cav = ti.field(ti.i32, N)        # 1: a pressure unknown whose solved P < 0, set to P = 0
         self.p_th = ti.field(real, N)         # quasi-compressible: the pressure P^n of the equation of state
+        self.p_dens = ti.field(real, N)       # the density term's share gamma (dt div u* + dn/n0) of the row's source
         self.div_left = ti.field(real, N)     # div u at the corrected positions, end of the last step (beta < 1)
         self.dv = ti.Vector.field(D, real, N)
 
@@ -482,6 +483,8 @@ class MPSSolver:
             isolated = diag == 0.0        # no neighbour takes part (e.g. a particle pushed into a wall): P = 0
             src = (1.0 - gi) * rho / dt * self.div[i] - gi * rho / (dt * dt) * dn / self.const.n0
             self.pcg.b[r] = -src
+            if ti.static(not self.const.density_memory):
+                self.p_dens[i] = 0.0 if isolated else gi * (dt * self.div[i] + dn / self.const.n0)
             if ti.static(self.const.c_sound > 0.0):
                 # quasi-compressibility: (Q - P^n)/((1 + kappa) (c dt)^2) joins the sign-flipped row,
                 # Q = P + kappa (P - P^n) the corrector's pressure, kappa = l/(c dt) its bulk viscosity
@@ -508,6 +511,7 @@ class MPSSolver:
     def _scatter_pressure(self, dt_: ti.f64):
         """P_i from the solution; quasi-compressible: also P^(n+1) = (Q + kappa P^n)/(1 + kappa)."""
         dt = ti.cast(dt_, self.real)
+        rho = self.const.rho
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             r = self.row_of[i]
@@ -520,6 +524,11 @@ class MPSSolver:
             if ti.static(self.const.c_sound > 0.0):
                 kap = self._kappa(dt)
                 self.p_th[i] = (self.p[i] + kap * self.p_th[i]) / (1.0 + kap) if r >= 0 else 0.0
+                if ti.static(not self.const.density_memory):
+                    # P^(n+1) - P^n = -rho c^2 dt div u^(n+1): the row's density term, whose share of
+                    # (Q - P^n)/(1 + kappa) is rho c^2 gamma (dt div u* + dn/n0), is not remembered
+                    if r >= 0:
+                        self.p_th[i] -= rho * self.const.c_sound * self.const.c_sound * self.p_dens[i]
 
     @ti.func
     def _kappa(self, dt):
