@@ -118,7 +118,6 @@ class MPSSolver:
         self.div_left = ti.field(real, N)     # div u at the corrected positions, end of the last step (beta < 1)
         self.dv = ti.Vector.field(D, real, N)
 
-
     def _build_grid(self):
         """The escape box and the neighbour grid; returns the neighbour capacity per particle."""
         case, k, D, N, real = self.case, self.const, self.dim, self.n, self.real
@@ -165,7 +164,6 @@ class MPSSolver:
         self.order.from_numpy(np.arange(N, dtype=np.int32))
         self.reorder_every = case.solver.reorder_every if self.pcg.ssor else 0
 
-
     def _build_probes(self):
         """Probe positions, sensor faces, and the one field of the step's measures."""
         case, D, real = self.case, self.dim, self.real
@@ -187,7 +185,6 @@ class MPSSolver:
             self.probe_axis.from_numpy(np.array([f[0] for f in faces], np.int32))
             self.probe_plane.from_numpy(np.array([f[1] for f in faces], self.np_real))
             self.probe_half.from_numpy(np.array([0.5 * p.size for p in case.probes], self.np_real))
-
 
     def _set_initial_state(self, from_case):
         """Positions (the dam at its final place for T = 0), kinds, the hydrostatic start of the
