@@ -200,7 +200,7 @@ def make_report_3d(sweep_dir: Path, out: Path, compare_2d=None):
 
 def _report_md(runs, rows, comp, files):
     L = ["# 3D gradual dam break: report", "",
-         "Made by `taichi-mps report` from the run directories alone (README, 3D). Paper §2.4: the 2D scene "
+         "Made by `taichi-mps report` from the run directories alone (docs/studies.md, 3D). Paper §2.4: the 2D scene "
          f"{runs[0].case.domain.tank_width:g} m wide, l0 = {runs[0].l0:g} m, P1 on the right wall at y = 0.05 m, "
          "mid-width.", "",
          "| T [s] | status | end [s] | particles | arrival at P1 [s] | first impact [Pa] at [s] | peaks before the "

@@ -417,7 +417,7 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
          "within 1 %, filtered P1 impact peak within 5 %.", "",
          "P1 arrival is the report's: the first fluid particle within 2 l0 of P1. P1 wetted is a second, bulk "
          "measure: the first time the filtered P1 reaches the head of two particle layers, rho g 2 l0 (39 Pa).", "",
-         "The defaults are the reference's settings (f64, CG tol 1e-10, README: Accuracy); their row is a run "
+         "The defaults are the reference's settings (f64, CG tol 1e-10, docs/studies.md: Accuracy and settings); their row is a run "
          "of the case file as it is, on 2 threads, as the bench times it.", "",
          f"Reference: P1 arrival {ref['arrival']:.4f} s, wetted {ref['wetted']:.4f} s, impact peak "
          f"{ref['impact']:.0f} Pa at {ref['impact_time']:.4f} s, {len(ref['fronts'])} front samples.", "",
@@ -442,7 +442,7 @@ STABILITY_CASES = (
     [(f"courant_{c:g}", "gradual_dam_2d.toml", _G4 + [f"time.courant_target={c:g}", "time.dt=0.001"],
       f"adaptive dt at Courant {c:g} (dt capped at 1e-3 s, ten times the default)") for c in (0.05, 0.1, 0.2, 0.5, 1.0)]
     + [("dt_cap_2e-3", "gradual_dam_2d.toml", _G4 + ["time.dt=0.002"],
-        "adaptive dt at Courant 0.1 with its cap at 2e-3 s: above the limit of the water at rest (README)")]
+        "adaptive dt at Courant 0.1 with its cap at 2e-3 s: above the limit of the water at rest (docs/studies.md, stability)")]
     + [("fixed_dt_courant_limit", "gradual_dam_2d.toml", _G4 + ["time.adaptive=false", "time.dt=2e-4"],
         "fixed dt 2e-4 s, no adaptation: the Courant limit (0.2) must stop it")]
     + [(f"T_{T:g}", "gradual_dam_2d.toml", _G4 + [f"dam.T={T:g}"], f"dam withdrawn over T = {T:g} s")
@@ -471,7 +471,7 @@ STABILITY_CASES = (
 
 # water at rest: stable means still at rest at the end; the rest_10s* rows also get drift and noise
 REST_CASES = {c[0] for c in STABILITY_CASES if c[0].startswith("rest_10s")} | {"layer_3_particles"}
-REST_SPEED = 0.05                                   # [m/s] the still-tank bar (README)
+REST_SPEED = 0.05                                   # [m/s] the still-tank bar (docs/studies.md, stability)
 
 
 def stability_row(run_dir, name, what, result):
