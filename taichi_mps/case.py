@@ -178,6 +178,11 @@ class Model:
     artificial_viscosity: float = _opt(2e-5, lo=0.0,
                                        doc="extra kinematic viscosity added to nu in the predictor [m^2/s]; "
                                            "damps particle-scale velocity modes")
+    artificial_viscosity_scaled: float = _opt(0.0, lo=0.0,
+                                              doc="> 0: the artificial viscosity is this x l0 sqrt(2 g H) [m^2/s] (H the "
+                                                  "highest water surface at t = 0) in place of model.artificial_viscosity, "
+                                                  "so coarse scenes get a damping of the same order at the particle scale "
+                                                  "(0.005 gives 2e-5 m^2/s for l0 = 0.002 and H = 0.2 m); 0 = off")
     artificial_viscosity_walls: bool = _opt(False, doc="the artificial viscosity also acts between fluid and wall "
                                                       "particles (a no-slip shear stress); false = fluid pairs only, "
                                                       "so it damps the fluid's own modes without adding wall friction")
@@ -250,6 +255,15 @@ class Case:
     def rho_g_h(self) -> float:
         """The pressure scale rho g H [Pa], H = water_height."""
         return self.fluid.rho * self.fluid.gravity * self.water_height
+
+    @property
+    def artificial_viscosity(self) -> float:
+        """The artificial viscosity [m^2/s]: model.artificial_viscosity_scaled l0 sqrt(2 g H) where that
+        coefficient is set, model.artificial_viscosity otherwise."""
+        k = self.model.artificial_viscosity_scaled
+        if k > 0:
+            return k * self.domain.l0 * math.sqrt(2.0 * self.fluid.gravity * self.water_height)
+        return self.model.artificial_viscosity
 
     @property
     def sound_speed(self) -> float:

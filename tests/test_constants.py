@@ -56,3 +56,18 @@ def test_the_solver_keeps_one_frozen_copy():
     # no constant is copied into an attribute of the solver's own
     copied = {f.name for f in dataclasses.fields(Constants)} & set(vars(s))
     assert not copied, copied
+
+
+def test_scaled_artificial_viscosity_is_its_coefficient_times_l0_and_the_velocity_scale():
+    # model.artificial_viscosity_scaled = 0.005 at l0 = 0.002 under a 0.2 m column: 0.005 x 0.002 x
+    # sqrt(2 x 9.81 x 0.2) = 1.981e-5 m^2/s, in place of model.artificial_viscosity (exact up to round-off)
+    case = block_case((0, 0), (0.1, 0.2), l0=0.002, model__artificial_viscosity_scaled=0.005,
+                      model__artificial_viscosity=1.0)
+    k = Constants.of(case)
+    expect = 0.005 * 0.002 * math.sqrt(2 * 9.81 * 0.2)
+    assert k.nu_art == pytest.approx(expect, rel=1e-14) and k.nu == pytest.approx(1e-6 + expect, rel=1e-14)
+    assert k.dt_viscous == pytest.approx(VISCOUS_SAFETY * 0.002 ** 2 / (4 * (1e-6 + expect)), rel=1e-14)
+    # it scales with l0; off (0) leaves model.artificial_viscosity as it is
+    coarse = Constants.of(block_case((0, 0), (0.1, 0.2), l0=0.01, model__artificial_viscosity_scaled=0.005))
+    assert coarse.nu_art == pytest.approx(5 * expect, rel=1e-14)
+    assert Constants.of(block_case((0, 0), (0.1, 0.2), l0=0.01)).nu_art == 2e-5

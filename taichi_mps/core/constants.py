@@ -36,9 +36,9 @@ class Constants:
     # ---- fluid and viscosity
     rho: float
     gravity: float
-    nu: float                # fluid.nu + model.artificial_viscosity
+    nu: float                # fluid.nu + the artificial viscosity (Case.artificial_viscosity)
     nu_phys: float           # fluid.nu
-    nu_art: float            # model.artificial_viscosity
+    nu_art: float            # the artificial viscosity
     av_fluid_only: bool      # the artificial viscosity acts between fluid pairs only
     dt_viscous: float        # the adaptive dt's viscous limit, VISCOUS_SAFETY l0^2 / (2 D nu)
     dt_body: float           # the adaptive dt's body-force limit, BODY_FORCE_C sqrt(l0 / g)
@@ -86,7 +86,8 @@ class Constants:
         n0 = n0_lattice(D, m.re_n, 1.0)
         n0_lap = n0_lattice(D, m.re_lap, 1.0)
         lam0 = lambda0_lattice(D, m.re_lap, 1.0) * l0 ** 2
-        nu = fl.nu + m.artificial_viscosity
+        av = case.artificial_viscosity
+        nu = fl.nu + av
         nu_limit = l0 ** 2 / (2 * D * nu) if nu > 0 else math.inf
         return cls(
             re_n=m.re_n * l0, re_lap=m.re_lap * l0, re_grad=re_grad,
@@ -96,8 +97,8 @@ class Constants:
             c_lap=2.0 * D / (n0_lap * lam0), c_grad=D / n0,
             c_gradp=gradient_constant(D, m.gradient_weight, re_grad / l0) / l0 if grad_sqrt else D / n0,
             grad_sqrt=grad_sqrt,
-            rho=fl.rho, gravity=fl.gravity, nu=nu, nu_phys=fl.nu, nu_art=m.artificial_viscosity,
-            av_fluid_only=m.artificial_viscosity > 0 and not m.artificial_viscosity_walls,
+            rho=fl.rho, gravity=fl.gravity, nu=nu, nu_phys=fl.nu, nu_art=av,
+            av_fluid_only=av > 0 and not m.artificial_viscosity_walls,
             dt_viscous=VISCOUS_SAFETY * nu_limit,
             dt_body=BODY_FORCE_C * math.sqrt(l0 / fl.gravity) if fl.gravity > 0 else math.inf,
             gamma=m.gamma, wall_gamma=m.gamma if m.wall_gamma < 0 else m.wall_gamma,

@@ -82,14 +82,14 @@ class MPSSolver:
     def _check_case(self):
         """Refuse settings the step cannot run with (f32 tolerance floor, explicit viscosity limit)."""
         case, k = self.case, self.const
-        d, m, fl = case.domain, case.model, case.fluid
+        d, fl = case.domain, case.fluid
         if case.solver.precision == "f32" and case.solver.cg_tol < F32_MIN_TOL:
             raise CaseError(f"solver.cg_tol = {case.solver.cg_tol} with solver.precision = 'f32': "
                             f"expected >= 1e-6 (f32 cannot reach a smaller relative residual)")
         if case.time.adaptive:
             if min(k.dt_viscous, k.dt_body) < case.time.dt_min:
                 raise CaseError(
-                    f"fluid.nu = {fl.nu} (+ model.artificial_viscosity = {m.artificial_viscosity}): explicit viscosity "
+                    f"fluid.nu = {fl.nu} (+ the artificial viscosity, {k.nu_art:.3g} m^2/s, model.artificial_viscosity[_scaled]): explicit viscosity "
                     f"at l0 = {d.l0} needs dt <= {k.dt_viscous:.3g} s, below time.dt_min = {case.time.dt_min}; "
                     f"lower the viscosity, raise domain.l0 or lower time.dt_min")
         elif case.time.dt >= k.dt_viscous / VISCOUS_SAFETY:
