@@ -1,6 +1,6 @@
 """Every 2D case in cases/ runs to its own end time with its own settings, at a coarse l0.
 
-The full-resolution runs are `taichi-mps run cases/NAME.toml --out runs/NAME` (docs/studies.md).
+The full-resolution runs are `taichi-mps run cases/NAME.toml --out runs/NAME` (docs/studies.md, the shipped cases).
 Here each case keeps every setting but l0, so that the whole set runs in about two minutes."""
 import json
 import math
