@@ -74,7 +74,7 @@ def test_still_tank_stays_still(still_tank):
 
 def test_still_tank_stays_still_for_3_s():
     """The slow free-surface mode (docs/model.md, 'the still tank does not stay still for ever'): with the
-    former defaults (re_lap = 3.1 l0, no artificial viscosity) this tank (l0 = 0.008) moves at
+    paper's radius and no artificial viscosity (re_lap = 3.1 l0) this tank (l0 = 0.008) moves at
     0.12 m/s by 2.5 s and 0.19 m/s by 3 s; with the defaults (re_lap = 2.1 l0, 2e-5 m^2/s of
     artificial viscosity on fluid pairs) it was measured at 0.002-0.005 m/s up to 10 s. Bars:
     largest speed over the last 0.5 s below 0.02 m/s (four times the measured largest, well under

@@ -38,7 +38,7 @@ def test_3d_dam_break_front_within_10_percent_of_2d():
     # the instantaneous break in the 0.1 m wide tank (8 x 16 x 8 particles, l0 = 0.0125) against the
     # 2D scene at the same l0: the side walls add friction and the water is free to move across, so
     # the fronts need not be equal; measured within 9.1 % at t = 0.05-0.2 s (-0.7, 2.1, 2.2, 9.1 %;
-    # with the former defaults re_lap = 3.1 and no artificial viscosity within 7 %, the largest at 0.15 s)
+    # with re_lap = 3.1 and no artificial viscosity within 7 %, the largest at 0.15 s)
     times = (0.05, 0.1, 0.15, 0.2)
     f2, _ = _fronts("dam_break_2d", 0.0125, times)
     f3, s3 = _fronts("dam_break_3d", 0.0125, times)

@@ -314,7 +314,7 @@ if __name__ == "__main__":        # one configuration: python -m taichi_mps.apps
 EQUIV_END = 0.6          # [s] the gradual dam break (T = 0.2 s) past its first P1 impact
 # (precision, CG tol, extra --set overrides, threads); the reference is f64 at tol 1e-10 on 1 thread
 EQUIV_REFERENCE = ("f64", 1e-10, (), 1)
-# the settings to compare: the defaults as the bench runs them (2 threads); the former default
+# the settings to compare: the defaults as the bench runs them (2 threads); f64 at 1e-8
 # tolerance and two looser ones; one with the reference's settings whose rows are re-sorted every
 # 11 steps instead of 10: only the round-off differs, so it shows how far round-off alone moves
 # each measure of this flow; and one a hundred times tighter than the reference, which shows
