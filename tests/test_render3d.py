@@ -107,6 +107,11 @@ def test_side_view_orientation(side):
     assert (row, col) == (149, 100)  # 1000 px/m, rows counted down from y = 0.2
 
 
+def test_side_view_extent_is_the_box_in_metres(side):
+    # the side view of the 0.4 x 0.2 m box at 1000 px/m: the plot area is exactly the box's x-y face
+    assert side.extent == pytest.approx((0.0, 0.4, 0.0, 0.2), abs=1e-12)
+
+
 def test_default_camera_front_right_above():
     r = Renderer3D((0.0, 0.0, 0.0), (0.4, 0.4, 0.1), "perspective", 0.0, 1.0, "Pa", 0.002, 10)
     cx, cy, cz = r.camera_position

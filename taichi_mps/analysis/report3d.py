@@ -74,8 +74,7 @@ def _panel_figure(path, renderer, runs, times, value, colour_label, axes_in_metr
     import matplotlib as mpl
     plt = _plt()
     ph, w = renderer.plot_height, renderer.width
-    u0, v1, ppm = renderer._u0, renderer._v1, renderer.px_per_unit
-    extent = (u0, u0 + w / ppm, v1 - ph / ppm, v1)
+    extent = renderer.extent
     nr, nc = len(runs), len(times)
     pw = 2.6
     fig, axes = plt.subplots(nr, nc, figsize=(pw * nc + 1.0, pw * ph / w * nr + 0.9), squeeze=False,

@@ -280,6 +280,14 @@ class Renderer3D:
         self._bar_box = (self.plot_height + bar[0],) + bar[1:]
 
     # ------------------------------------------------------------------ projection (host)
+    @property
+    def extent(self):
+        """The picture's plot area in image-plane units (metres for the orthographic side view):
+        (left, right, bottom, top), as matplotlib's imshow takes it."""
+        right = self._u0 + self.width / self.px_per_unit
+        bottom = self._v1 - self.plot_height / self.px_per_unit
+        return (self._u0, right, bottom, self._v1)
+
     def _image_plane(self, x):
         """Image-plane coordinates (u, v, depth) of world points x (N, 3): perspective
         u, v = focal-1 projection, depth = distance along the view axis; side view u, v =
