@@ -114,7 +114,9 @@ class MPSSolver:
         self.surf = ti.field(ti.i32, N)
         self.cav = ti.field(ti.i32, N)        # 1: a pressure unknown whose solved P < 0, set to P = 0
         self.p_th = ti.field(real, N)         # quasi-compressible: the pressure P^n of the equation of state
-        self.p_dens = ti.field(real, N)       # the density term's share gamma (dt div u* + dn/n0) of the row's source
+        # the density term's share gamma (dt div u* + dn/n0) of the row's source: used only when the
+        # equation of state does not remember it (model.density_memory = false)
+        self.p_dens = ti.field(real, 1 if self.const.density_memory else N)
         self.div_left = ti.field(real, N)     # div u at the corrected positions, end of the last step (beta < 1)
         self.dv = ti.Vector.field(D, real, N)
 
