@@ -135,6 +135,10 @@ class Model:
                                     "fraction of a full lattice's (0 = off); a close pair alone can lift n* "
                                     "above 0.8 n0")
     surface_alpha: float = _opt(0.5, lo=0.0, doc="threshold alpha on |F| (eq. 8)")
+    surface_interior_min: int = _opt(0, lo=0, hi=64,
+                                     doc="surface also if a fluid particle has fewer interior (unflagged) fluid "
+                                         "neighbours within re_n than this, after the other rules (0 = off): a "
+                                         "film or clump too thin to hold a pressure of its own")
     divergence_relaxation: float = _opt(1.0, lo=0.0, hi=1.0,
                                         doc="beta: the PPE's velocity source is div u* - (1 - beta) e, e the divergence "
                                             "of the corrected velocity at the corrected positions of the last step: a "
@@ -175,6 +179,10 @@ class Model:
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
     collision_distance: float = _opt(0.5, lo=0.0, hi=1.0, doc="collision distance [l0]")
     restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")
+    collision_stage: str = _opt("corrector", choices=("corrector", "predictor"),
+                                doc="when the pair collisions act: 'corrector' = on the corrected velocity, after "
+                                    "the pressure solve; 'predictor' = on u* at r*, before it, so the PPE does not "
+                                    "answer a close pair's approach with a one-step pressure")
     artificial_viscosity: float = _opt(2e-5, lo=0.0,
                                        doc="extra kinematic viscosity added to nu in the predictor [m^2/s]; "
                                            "damps particle-scale velocity modes")

@@ -167,6 +167,28 @@ def test_neighbour_count_surface_criterion():
     assert flags == {0.0: False, 0.7: True}
 
 
+def test_interior_neighbour_surface_criterion():
+    # the same 3 x 3 block: its centre is interior by the n*/F test, but all 8 of its neighbours are
+    # flagged surface, so model.surface_interior_min = 1 flags it too; in the 0.2 x 0.2 block on the
+    # floor every interior particle has at least 5 interior fluid neighbours within re_n (four of
+    # them exactly 5), so surface_interior_min = 5 leaves its flags as they are and 6 adds those four
+    from helpers import block_case
+    from taichi_mps.core.solver import MPSSolver
+    flags = {}
+    for m in (0, 1):
+        s = MPSSolver(block_case((0.2, 0.2), (0.23, 0.23), l0=0.01, model__surface_interior_min=m))
+        _, surf = s.surface_at_rest()
+        c = int(np.argmin(np.linalg.norm(s.x.to_numpy() - [0.215, 0.215], axis=1)))
+        flags[m] = bool(surf[c])
+    assert flags == {0: False, 1: True}
+    got = {}
+    for m in (0, 5, 6):
+        s = MPSSolver(block_case((0.1, 0.0), (0.3, 0.2), l0=0.01, model__surface_interior_min=m))
+        got[m] = s.surface_at_rest()[1]
+    np.testing.assert_array_equal(got[5], got[0])
+    assert got[6].sum() == got[0].sum() + 4
+
+
 def test_gradient_constants_and_loaded_lattice_stiffness():
     from taichi_mps.core.operators import gradient_constant, lattice_shear_stiffness
     # the paper's constant is D/n0
@@ -534,3 +556,26 @@ def test_space_potential_particle_solves_the_surface_against_a_zero_pressure_nei
     for i in np.nonzero(fl & ~surf)[0][::7]:
         extra = s_s.const.c_lap * max(s_s.const.n0 - nd[i], 0.0)
         np.testing.assert_allclose(diag_s[r_s[i]], diag_f[r_f[i]] + extra * (1 + 1e-12), rtol=1e-12)
+
+
+@pytest.mark.parametrize("stage", ["corrector", "predictor"])
+def test_collision_exchanges_the_approach_with_its_restitution_at_either_stage(stage):
+    """Two fluid particles 0.4 l0 apart closing at 1 m/s, no gravity or viscosity: the collision leaves
+    them separating at e x 1 m/s (e = 0.2), u1 = -0.1, u2 = +0.1 m/s, exactly. At the 'predictor' stage
+    it acts on u* before the PPE, so the divergence the PPE sees is that of the separating pair (> 0);
+    at the 'corrector' stage the PPE sees the approach (< 0). Both are isolated (surface, P = 0)."""
+    from taichi_mps.core.geometry import Particles
+    from taichi_mps.core.kinds import FLUID
+    l0 = 0.01
+    case = block_case([0.1, 0.1], [0.12, 0.11], l0=l0, fluid__gravity=0.0, fluid__nu=0.0,
+                      model__artificial_viscosity=0.0, model__collision_stage=stage)
+    x = np.array([[0.2, 0.2], [0.2 + 0.4 * l0, 0.2]])
+    s = MPSSolver(case, Particles(x=x, kind=np.full(2, FLUID), is_dam=np.zeros(2, bool)))
+    s.v.from_numpy(np.array([[0.5, 0.0], [-0.5, 0.0]], dtype=s.np_real))
+    s.step()
+    v = s.v.to_numpy()
+    assert v[:, 0] == pytest.approx([-0.1, 0.1], abs=1e-12)
+    assert v[:, 1] == pytest.approx([0.0, 0.0], abs=1e-12)
+    assert (s.p.to_numpy() == 0.0).all()
+    div = s.div.to_numpy()
+    assert (div > 0).all() if stage == "predictor" else (div < 0).all()

@@ -59,6 +59,7 @@ class Constants:
     n_high: float            # surface if n* < n_high and |F| > alpha
     alpha: float
     count_low: float         # surface if fewer neighbours than this (0: off)
+    interior_min: int        # surface if fewer interior fluid neighbours than this (0: off)
     # ---- pressure gradient
     gradient_min: bool
     gradient_corrected: bool
@@ -68,6 +69,7 @@ class Constants:
     collision: bool
     col_dist: float
     restitution: float
+    collide_early: bool      # collisions on u* before the pressure solve (model.collision_stage = 'predictor')
     shifting: float
     # ---- scene
     has_dam: bool
@@ -110,11 +112,13 @@ class Constants:
             zero_negative=m.negative_pressure == "zero", spp=m.free_surface == "spp",
             n_low=m.surface_n_low * n0, n_high=m.surface_n_high * n0, alpha=m.surface_alpha,
             count_low=m.surface_count * max_lattice_neighbours(D, m.re_n, 1.0),
+            interior_min=m.surface_interior_min,
             gradient_min=m.gradient == "min",
             gradient_corrected=m.gradient in ("corrected", "corrected_min"),
             corr_repel=m.gradient == "corrected_min",
             surface_mirror=m.surface_gradient == "mirror",
             collision=m.collision, col_dist=m.collision_distance * l0, restitution=m.restitution,
+            collide_early=m.collision and m.collision_stage == "predictor",
             shifting=m.shifting,
             has_dam=case.dam is not None, has_probes=len(case.probes) > 0,
             x_face=case.dam_face_x if case.dam is not None else 0.0,

@@ -112,6 +112,8 @@ class MPSSolver:
         self.is_dam = ti.field(ti.i32, N)
         self.active = ti.field(ti.i32, N)
         self.surf = ti.field(ti.i32, N)
+        # model.surface_interior_min: the interior fluid neighbours of each particle (second flagging pass)
+        self.n_interior = ti.field(ti.i32, N if self.const.interior_min > 0 else 1)
         self.cav = ti.field(ti.i32, N)        # 1: a pressure unknown whose solved P < 0, set to P = 0
         self.p_th = ti.field(real, N)         # quasi-compressible: the pressure P^n of the equation of state
         # the density term's share gamma (dt div u* + dn/n0) of the row's source: used only when the
@@ -297,6 +299,14 @@ class MPSSolver:
         return res
 
     @ti.func
+    def _pair_interior(self, i, j, rij, r):
+        """1 for an active fluid neighbour not flagged surface (model.surface_interior_min)."""
+        res = 0
+        if self.kind[j] == FLUID and self.surf[j] == 0 and self.active[j]:
+            res = 1
+        return res
+
+    @ti.func
     def _pair_bulk(self, i, j, rij, r):
         """1 for a fluid neighbour off the free surface (model.wall_unknowns = 'bulk')."""
         res = 0
@@ -387,6 +397,18 @@ class MPSSolver:
                 elif ni < self.const.n_high and self.fnorm[i] > self.const.alpha:
                     s = 1
                 self.surf[i] = s
+        if ti.static(self.const.interior_min > 0):
+            # second pass on the first pass's flags: a fluid particle with too few interior fluid
+            # neighbours (a film or clump a few particles thick) is surface too
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n):
+                if self.active[i] and self.kind[i] == FLUID and self.surf[i] == 0:
+                    self.n_interior[i] = self.nsum(i, self.const.re_n, 0, self._pair_interior)
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n):
+                if self.active[i] and self.kind[i] == FLUID and self.surf[i] == 0:
+                    if self.n_interior[i] < self.const.interior_min:
+                        self.surf[i] = 1
 
     @ti.kernel
     def _assemble(self, dt_: ti.f64):
@@ -695,17 +717,44 @@ class MPSSolver:
         return rij * w_ti(r, self.const.re_n) / (r * r)
 
     @ti.func
-    def _pair_collide(self, i, j, rij, r):
+    def _collision_dv(self, j, rij, r, dvel):
+        """The velocity change of i in its collision with j: a pair closer than col_dist whose relative
+        velocity dvel = u_j - u_i brings it closer exchanges (1 + e) of that approach, split evenly between
+        two fluid particles (all of it to i against a wall)."""
         dv = ti.Vector.zero(self.real, self.dim)
         if r < self.const.col_dist and r > 0:
             e = rij / r
-            vr = (self.v[j] - self.v[i]).dot(e)
+            vr = dvel.dot(e)
             if vr < 0.0:
                 share = 0.5
                 if self.kind[j] != FLUID:
                     share = 1.0
                 dv = share * (1.0 + self.const.restitution) * vr * e
         return dv
+
+    @ti.func
+    def _pair_collide(self, i, j, rij, r):
+        return self._collision_dv(j, rij, r, self.v[j] - self.v[i])
+
+    @ti.func
+    def _pair_collide_star(self, i, j, rij, r):
+        return self._collision_dv(j, rij, r, self.vstar[j] - self.vstar[i])
+
+    @ti.kernel
+    def _collide_predicted(self, dt_: ti.f64):
+        """model.collision_stage = 'predictor': the pair collisions on u* at r*, before the PPE sees
+        the approach (u* += du, r* += dt du)."""
+        dt = ti.cast(dt_, self.real)
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] == FLUID:
+                self.dv[i] = self.nsum(i, self.const.col_dist, ti.Vector.zero(self.real, self.dim),
+                                       self._pair_collide_star)
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] == FLUID:
+                self.vstar[i] += self.dv[i]
+                self.x[i] += dt * self.dv[i]
 
     @ti.kernel
     def _correct(self, dt_: ti.f64):
@@ -726,7 +775,7 @@ class MPSSolver:
         """Pair collisions (pairs closer than collision_distance that approach exchange momentum with
         the restitution), particle shifting, and the divergence the step leaves (each if selected)."""
         dt = ti.cast(dt_, self.real)
-        if ti.static(self.const.collision):
+        if ti.static(self.const.collision and not self.const.collide_early):
             ti.loop_config(serialize=self.serial)
             for i in range(self.n):
                 if self.active[i] and self.kind[i] == FLUID:
@@ -911,6 +960,8 @@ class MPSSolver:
         if self.const.has_dam:
             drop, speed = self.dam.drop(t_new), self.dam.speed(t_new)
         self._predict(dt, drop, speed)
+        if self.const.collide_early:
+            self._collide_predicted(dt)
 
     def density_surface(self):
         """n*, div u* and the free-surface flags at r* (eq. 8)."""
@@ -937,7 +988,8 @@ class MPSSolver:
         """u = u* - dt/rho grad P (eq. 4), then the collisions and shifting selected, then the checks and
         the step's measures."""
         self._correct(dt)
-        if self.const.collision or self.const.shifting > 0.0 or self.const.div_relax < 1.0:
+        if (self.const.collision and not self.const.collide_early) or self.const.shifting > 0.0 \
+                or self.const.div_relax < 1.0:
             self._collide_and_shift(dt)
         self._check_and_measure(self.const.x_face)
 
