@@ -74,3 +74,17 @@ def test_the_front_has_reached_a_wall_when_water_touches_it_at_any_height():
     assert touches_wall(snap(clump(1 - 1.5 * l0, 0.5)), l0, 2.1 * l0, 1.0)
     assert not touches_wall(snap(clump(1 - 2.5 * l0, 0.5)), l0, 2.1 * l0, 1.0)
     assert not touches_wall(snap(clump(0.5, 0.0) + [[1 - 0.5 * l0, 0.3]]), l0, 2.1 * l0, 1.0)
+
+
+def test_a_kept_row_returns_only_for_its_own_case_text_and_overrides(tmp_path):
+    from taichi_mps.apps.scales import load_row, save_row
+    H, aspect, res = 0.1, 0.5, 50
+    text = case_text(H, aspect, res)
+    row = dict(name=config_name(H, aspect, res), H=H, p_max=1.43, probe_rms=math.nan, passes=True)
+    save_row(tmp_path, row, text, ["model.gamma=0.002"])
+    json.loads((tmp_path / "rows" / f"{row['name']}.json").read_text())      # strict JSON (no NaN)
+    back = load_row(tmp_path, row["name"], text, ["model.gamma=0.002"])
+    assert back["p_max"] == 1.43 and back["passes"] is True and math.isnan(back["probe_rms"])
+    assert load_row(tmp_path, row["name"], text, []) is None                          # other overrides
+    assert load_row(tmp_path, row["name"], case_text(H, aspect, 100), ["model.gamma=0.002"]) is None
+    assert load_row(tmp_path, "H9_LH9_res9", text, []) is None                        # never measured

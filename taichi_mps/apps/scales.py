@@ -134,9 +134,41 @@ def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True
     rows = []
     for sp in specs:
         if (runs_dir / f"{sp['name']}.result.json").is_file():
-            rows.append(measure(sp["dir"], *sp["cfg"]))
+            row = measure(sp["dir"], *sp["cfg"])
+            save_row(out_dir, row, case_text(*sp["cfg"]), sets)
+            rows.append(row)
+        else:
+            kept = load_row(out_dir, sp["name"], case_text(*sp["cfg"]), sets)
+            if kept is not None:
+                log(f"  {sp['name']}: its run directory is gone; the row measured from it is kept")
+                rows.append(kept)
     write_scales(rows, out_dir, sets)
     return rows
+
+
+def _row_path(out_dir, name):
+    return Path(out_dir) / "rows" / f"{name}.json"
+
+
+def save_row(out_dir, row, text, sets):
+    """Keep one run's measured row in the study's output (rows/NAME.json), with the case text and the
+    overrides it was run with, so the table can be remade after the (large) run directory is gone."""
+    path = _row_path(out_dir, row["name"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+    atomic_write_text(path, json.dumps(dict(row=clean, case=text, sets=list(sets)), indent=1))
+
+
+def load_row(out_dir, name, text, sets):
+    """The kept row of a configuration, or None unless it was measured from this very case text and
+    these overrides (a row of other settings never enters the table)."""
+    path = _row_path(out_dir, name)
+    if not path.is_file():
+        return None
+    rec = json.loads(path.read_text())
+    if rec.get("case") != text or rec.get("sets") != list(sets):
+        return None
+    return {k: (math.nan if v is None else v) for k, v in rec["row"].items()}
 
 
 def _f(v, nd=2):
