@@ -128,6 +128,9 @@ class Model:
                                  "'spp' = every fluid particle is solved for, and one with n* < n0 gets a space "
                                  "potential particle at P = 0 of weight n0 - n* on its diagonal (the flags then "
                                  "serve only the arrival and the wall rules)")
+    spp_weight: float = _opt(1.0, lo=0.0, lo_open=True, hi=4.0,
+                             doc="free_surface = 'spp': the space potential particle's weight in units of n0 - n*; "
+                                 "2 puts the zero of a linear pressure half a spacing above a full top row")
     surface_n_low: float = _opt(0.8, lo=0.0, hi=1.0, doc="surface if n* < this * n0")
     surface_n_high: float = _opt(0.97, lo=0.0, hi=1.0, doc="surface if n* < this * n0 and |F| > alpha")
     surface_count: float = _opt(0.0, lo=0.0, hi=1.0,

@@ -530,16 +530,17 @@ def test_hydrostatic_start_is_rho_g_depth():
     assert gap.any() and np.all(p[gap] == 0.0)
 
 
-def test_space_potential_particle_solves_the_surface_against_a_zero_pressure_neighbour():
+@pytest.mark.parametrize("weight", [1.0, 2.0])
+def test_space_potential_particle_solves_the_surface_against_a_zero_pressure_neighbour(weight):
     """model.free_surface = 'spp': a fluid particle flagged as surface is a PPE unknown (not P = 0), and a fluid
-    row with n* < n0 gains c_lap (n0 - n*) on its diagonal (its space potential particle, at P = 0) while its
-    density term drops the deficit. Checked row by row against the 'flag' assembly of the same block: the
+    row with n* < n0 gains c_lap w (n0 - n*) on its diagonal (its space potential particle, at P = 0, of
+    w = model.spp_weight times the deficit) while its density term drops the deficit. Checked row by row against the 'flag' assembly of the same block: the
     rows common to both have the same off-diagonal sums, and the diagonal differs by exactly that weight
     (plus the surface neighbours' own weights where those became unknowns, which stay on the diagonal)."""
     rows = {}
     for mode in ("flag", "spp"):
         s = MPSSolver(block_case([0.1, 0.0], [0.3, 0.1], l0=0.01, model__free_surface=mode,
-                                 model__sound_speed_factor=0.0))
+                                 model__sound_speed_factor=0.0, model__spp_weight=weight))
         x = s.x.to_numpy()
         m = _assemble_at(s, x)
         part = s.part_of.to_numpy()[:m]
@@ -554,7 +555,7 @@ def test_space_potential_particle_solves_the_surface_against_a_zero_pressure_nei
     nd = s_s.nd.to_numpy()
     diag_f, diag_s = s_f.pcg.diag.to_numpy(), s_s.pcg.diag.to_numpy()
     for i in np.nonzero(fl & ~surf)[0][::7]:
-        extra = s_s.const.c_lap * max(s_s.const.n0 - nd[i], 0.0)
+        extra = s_s.const.c_lap * weight * max(s_s.const.n0 - nd[i], 0.0)
         np.testing.assert_allclose(diag_s[r_s[i]], diag_f[r_f[i]] + extra * (1 + 1e-12), rtol=1e-12)
 
 

@@ -54,6 +54,7 @@ class Constants:
     density_memory: bool     # P^n keeps the density term's share of the solution
     zero_negative: bool      # negative_pressure = 'zero'
     spp: bool                # free_surface = 'spp'
+    spp_weight: float        # its virtual neighbour's weight / (n0 - n*)
     # ---- free surface
     n_low: float             # surface if n* < n_low
     n_high: float            # surface if n* < n_high and |F| > alpha
@@ -110,6 +111,7 @@ class Constants:
             div_relax=m.divergence_relaxation,
             c_sound=case.sound_speed, acoustic_len=case.acoustic_length, density_memory=m.density_memory,
             zero_negative=m.negative_pressure == "zero", spp=m.free_surface == "spp",
+            spp_weight=m.spp_weight,
             n_low=m.surface_n_low * n0, n_high=m.surface_n_high * n0, alpha=m.surface_alpha,
             count_low=m.surface_count * max_lattice_neighbours(D, m.re_n, 1.0),
             interior_min=m.surface_interior_min,

@@ -498,7 +498,7 @@ class MPSSolver:
                     # space potential particle: one neighbour at P = 0 of weight n0 - n*_i fills the missing
                     # number density (a Dirichlet term on the diagonal); a deficit is missing neighbours,
                     # not expansion, so it leaves the density term
-                    diag += self.const.c_lap * deficit
+                    diag += self.const.c_lap * self.const.spp_weight * deficit
                     dn = ti.max(dn, 0.0)
             self.pcg.diag[r] = diag * (1.0 + 1e-12)
             isolated = diag == 0.0        # no neighbour takes part (e.g. a particle pushed into a wall): P = 0
