@@ -88,3 +88,25 @@ def test_a_kept_row_returns_only_for_its_own_case_text_and_overrides(tmp_path):
     assert load_row(tmp_path, row["name"], text, []) is None                          # other overrides
     assert load_row(tmp_path, row["name"], case_text(H, aspect, 100), ["model.gamma=0.002"]) is None
     assert load_row(tmp_path, "H9_LH9_res9", text, []) is None                        # never measured
+
+
+def test_the_study_does_not_rerun_a_configuration_whose_row_is_kept(tmp_path, monkeypatch):
+    import taichi_mps.apps.scales as sc
+    from taichi_mps.apps.scales import run_scales, save_row
+
+    def refuse(*a, **k):
+        raise AssertionError("no run expected")
+    monkeypatch.setattr(sc, "each_completed", lambda fn, todo, workers: refuse() if todo else iter(()))
+    monkeypatch.setattr(sc, "_plot", lambda rows, path: None)
+    H, aspect, res = 0.1, 0.5, 50
+    name = config_name(H, aspect, res)
+    row = dict(name=name, H=H, LH=aspect, H_l0=res, l0=H / res, n_fluid=1250, status="completed",
+               t_end_star=8.0, t_reach_star=2.5, p_min=0.0, p_max=1.43, p_999=1.14, probe_min=0.06,
+               probe_max=1.47, probe_rms=0.065, passes=True, wall_s=27.0, message="")
+    save_row(tmp_path / "out", row, case_text(H, aspect, res), [])
+    rows = run_scales(tmp_path / "runs", tmp_path / "out", only=[name], log=lambda m: None)
+    assert [r["name"] for r in rows] == [name] and rows[0]["p_max"] == 1.43
+    assert "| 0.1 | 0.5 | 50 | 1250 | completed |" in (tmp_path / "out" / "SCALES.md").read_text()
+    # with other overrides the kept row does not count: the run is due
+    with pytest.raises(AssertionError, match="no run expected"):
+        run_scales(tmp_path / "runs", tmp_path / "out", only=[name], sets=["model.gamma=0.002"], log=lambda m: None)

@@ -121,7 +121,10 @@ def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True
         specs.append(dict(name=name, values=dict(H=H, LH=a, res=r), dir=str(runs_dir / name), case=str(cpath.resolve()),
                           threads=1, arch="cpu", no_frames=True, sets=list(sets),
                           checkpoint_every=(t_end / 8 if checkpoint else None), cfg=(H, a, r)))
-    done = {sp["name"]: sp for sp in specs if (runs_dir / f"{sp['name']}.result.json").is_file()}
+    # done: a result in the runs directory, or a row kept in the output from the same case and overrides
+    # (its run directory may be gone; delete rows/NAME.json to run it again)
+    done = {sp["name"]: sp for sp in specs if (runs_dir / f"{sp['name']}.result.json").is_file()
+            or load_row(out_dir, sp["name"], case_text(*sp["cfg"]), sets) is not None}
     todo = [sp for sp in specs if sp["name"] not in done]
     log(f"scale matrix: {len(specs)} runs, {len(todo)} to run")
     for sp, res in each_completed(run_one, todo, workers=workers):
