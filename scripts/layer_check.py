@@ -4,7 +4,9 @@
 
 Of the fluid particles at least 5 l0 below the top of the body standing on the floor in their
 column (one l0 wide; the top is the highest particle reached from the floor without a gap over 2 l0),
-prints the share with p <= 0 and the median of p / (rho g depth), depth = that top - y."""
+prints the share with p <= 0 and the median of p / (rho g depth), depth = that top - y, and of the
+particles with p <= 0 how many are tension set to zero (negative_pressure = 'zero') or flagged
+surface, with their depths and places."""
 import sys, json
 from pathlib import Path
 CASES = Path(__file__).resolve().parents[1] / 'cases'
@@ -37,6 +39,13 @@ try:
         deep = (top[col] > 0) & (depth >= 5 * l0)
         fr = np.mean(pf[deep] <= 0) if deep.any() else float('nan')
         med = np.median(pf[deep] / (1000 * 9.81 * depth[deep])) if deep.any() else float('nan')
+        bad = deep & (pf <= 0)
+        if bad.any():
+            cav = s.cav.to_numpy()[f][bad]; sf = s.surf.to_numpy()[f][bad]
+            print(f"  p <= 0: {bad.sum()}, of them tension set to zero {cav.sum()}, flagged surface {sf.sum()}; "
+                  f"depth/l0 min/median/max {np.round(np.percentile(depth[bad] / l0, [0, 50, 100]), 1)}, "
+                  f"x [m] {np.round(np.percentile(xf[bad, 0], [0, 50, 100]), 3)}, "
+                  f"y/l0 {np.round(np.percentile(xf[bad, 1] / l0, [0, 50, 100]), 1)}", flush=True)
         print(f"t={s.t:.3f} deep={deep.sum()} frac_p<=0={100*fr:.1f}% median p/(rho g depth)={med:.3f} umax={o['umax']:.2f}", flush=True)
         nxt += 0.1
 except SimulationError as e:

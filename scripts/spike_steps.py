@@ -1,0 +1,53 @@
+"""Step by step, the largest fluid pressure of a scale-matrix run and where it comes from.
+
+    python scripts/spike_steps.py H L/H H/l0 ['{overrides}'] [T0,T1]
+
+Runs the scale matrix's case (taichi_mps.apps.scales.case_text) with the overrides, f64 on one
+thread, and over T0 <= t sqrt(g/H) <= T1 (default 1.0,2.3: the collapse before the front reaches
+the far wall) takes at every step the fluid particle of largest pressure. It prints how many steps
+have that pressure above 1.5 and 3 rho g H, the largest, and how many of those particles were
+flagged surface (P = 0) at the step before: particles that have just become pressure unknowns."""
+import json
+import math
+import sys
+import tomllib
+
+import numpy as np
+from taichi_mps.core.backend import init_taichi
+init_taichi("cpu", threads=1, precision="f64")
+from taichi_mps.apps.scales import case_text
+from taichi_mps.case import case_from_dict, load_case  # noqa: F401
+from taichi_mps.core.kinds import FLUID
+from taichi_mps.core.solver import MPSSolver
+
+H, aspect, res = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+over = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
+t0, t1 = (float(a) for a in (sys.argv[5] if len(sys.argv) > 5 else "1.0,2.3").split(","))
+d = tomllib.loads(case_text(H, aspect, res))
+for key, val in over.items():
+    table, k = key.split(".")
+    d.setdefault(table, {})[k] = val
+s = MPSSolver(case_from_dict(d))
+rgh, tau = 1000.0 * 9.81 * H, math.sqrt(9.81 / H)
+prev = None
+rows = []       # (t*, p/rgH, flagged the step before, n*/n0, div u*)
+while s.t * tau < t1:
+    o = s.step()
+    s.adapt_dt(o)
+    surf = s.surf.to_numpy()
+    if s.t * tau >= t0 and prev is not None:
+        p = s.p.to_numpy()
+        fl = (s.kind.to_numpy() == FLUID) & s.active.to_numpy().astype(bool)
+        i = np.flatnonzero(fl)[np.argmax(p[fl])]
+        rows.append((s.t * tau, p[i] / rgh, prev[i], s.nd.to_numpy()[i] / s.const.n0, s.div.to_numpy()[i]))
+    prev = surf.copy()
+r = np.array(rows)
+for bar in (1.5, 3.0):
+    big = r[:, 1] > bar
+    ent = big & (r[:, 2] == 1)
+    print(f"steps with the largest fluid p > {bar} rho g H: {big.sum()} of {len(r)} ({100 * big.mean():.0f} %); "
+          f"its particle flagged surface the step before: {ent.sum()} ({100 * ent.sum() / max(1, big.sum()):.0f} %)")
+print(f"largest: {r[:, 1].max():.2f} rho g H")
+for q in r[np.argsort(-r[:, 1])[:5]]:
+    print(f"  t sqrt(g/H) = {q[0]:.3f}: {q[1]:.2f} rho g H, flagged before: {int(q[2])}, n*/n0 = {q[3]:.3f}, "
+          f"div u* = {q[4]:.1f} 1/s")
