@@ -744,16 +744,20 @@ class MPSSolver:
     def _collide_predicted(self, dt_: ti.f64):
         """model.collision_stage = 'predictor': the pair collisions on u* at r*, before the PPE sees
         the approach (u* += du, r* += dt du)."""
-        dt = ti.cast(dt_, self.real)
+        self._collisions(ti.cast(dt_, self.real), self.vstar, self._pair_collide_star)
+
+    @ti.func
+    def _collisions(self, dt, vel: ti.template(), pair: ti.template()):
+        """Every fluid particle's collision velocity change from pair (on vel's velocities), then
+        vel += du and x += dt du."""
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             if self.active[i] and self.kind[i] == FLUID:
-                self.dv[i] = self.nsum(i, self.const.col_dist, ti.Vector.zero(self.real, self.dim),
-                                       self._pair_collide_star)
+                self.dv[i] = self.nsum(i, self.const.col_dist, ti.Vector.zero(self.real, self.dim), pair)
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             if self.active[i] and self.kind[i] == FLUID:
-                self.vstar[i] += self.dv[i]
+                vel[i] += self.dv[i]
                 self.x[i] += dt * self.dv[i]
 
     @ti.kernel
@@ -776,16 +780,7 @@ class MPSSolver:
         the restitution), particle shifting, and the divergence the step leaves (each if selected)."""
         dt = ti.cast(dt_, self.real)
         if ti.static(self.const.collision and not self.const.collide_early):
-            ti.loop_config(serialize=self.serial)
-            for i in range(self.n):
-                if self.active[i] and self.kind[i] == FLUID:
-                    self.dv[i] = self.nsum(i, self.const.col_dist, ti.Vector.zero(self.real, self.dim),
-                                           self._pair_collide)
-            ti.loop_config(serialize=self.serial)
-            for i in range(self.n):
-                if self.active[i] and self.kind[i] == FLUID:
-                    self.v[i] += self.dv[i]
-                    self.x[i] += dt * self.dv[i]
+            self._collisions(dt, self.v, self._pair_collide)
         if ti.static(self.const.shifting > 0.0):
             # particle shifting: dr_i = -beta l0^2 (D/n0) sum_j r_ij W / r^2 (away from crowding);
             # surface particles move only along the surface (component along F removed)
