@@ -6,7 +6,9 @@ Runs the scale matrix's case (taichi_mps.apps.scales.case_text) with the overrid
 thread, and over T0 <= t sqrt(g/H) <= T1 (default 1.0,2.3: the collapse before the front reaches
 the far wall) takes at every step the fluid particle of largest pressure. It prints how many steps
 have that pressure above 1.5 and 3 rho g H, the largest, and how many of those particles were
-flagged surface (P = 0) at the step before: particles that have just become pressure unknowns."""
+flagged surface (P = 0) at the step before: particles that have just become pressure unknowns.
+For the five largest it also gives n*/n0, div u*, the nearest particle (in l0, fluid or wall) and the
+equation-of-state pressure P (the corrector's Q less the bulk viscosity's share)."""
 import json
 import math
 import sys
@@ -39,7 +41,13 @@ while s.t * tau < t1:
         p = s.p.to_numpy()
         fl = (s.kind.to_numpy() == FLUID) & s.active.to_numpy().astype(bool)
         i = np.flatnonzero(fl)[np.argmax(p[fl])]
-        rows.append((s.t * tau, p[i] / rgh, prev[i], s.nd.to_numpy()[i] / s.const.n0, s.div.to_numpy()[i]))
+        x = s.x.to_numpy()
+        d = np.linalg.norm(x - x[i], axis=1) / s.case.domain.l0
+        d[i] = np.inf
+        d[~s.active.to_numpy().astype(bool)] = np.inf
+        j = int(np.argmin(d))
+        rows.append((s.t * tau, p[i] / rgh, prev[i], s.nd.to_numpy()[i] / s.const.n0, s.div.to_numpy()[i],
+                     d[j], float(s.kind.to_numpy()[j] != FLUID), s.p_th.to_numpy()[i] / rgh))
     prev = surf.copy()
 r = np.array(rows)
 for bar in (1.5, 3.0):
@@ -50,4 +58,9 @@ for bar in (1.5, 3.0):
 print(f"largest: {r[:, 1].max():.2f} rho g H")
 for q in r[np.argsort(-r[:, 1])[:5]]:
     print(f"  t sqrt(g/H) = {q[0]:.3f}: {q[1]:.2f} rho g H, flagged before: {int(q[2])}, n*/n0 = {q[3]:.3f}, "
-          f"div u* = {q[4]:.1f} 1/s")
+          f"div u* = {q[4]:.1f} 1/s, nearest {q[5]:.2f} l0 ({'wall' if q[6] else 'fluid'}), "
+          f"P of the equation of state {q[7]:.2f} rho g H")
+big = r[:, 1] > 1.5
+if big.any():
+    print(f"of the steps > 1.5 rho g H: nearest neighbour median {np.median(r[big, 5]):.2f} l0, "
+          f"closer than 0.7 l0 in {100 * np.mean(r[big, 5] < 0.7):.0f} %, a wall particle in {100 * np.mean(r[big, 6]):.0f} %")
