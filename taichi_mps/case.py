@@ -210,10 +210,11 @@ class Solver:
     skin: float = _opt(0.5, lo=0.0, hi=2.0, doc="neighbour-list skin beyond the largest radius [l0]")
     max_neighbours: int = _opt(0, lo=0, doc="neighbour capacity per particle (0 = automatic)")
     cg_check_every: int = _opt(4, lo=1, hi=64, doc="PCG iterations between convergence checks")
-    preconditioner: str = _opt("auto", choices=("auto", "jacobi", "ssor"),
+    preconditioner: str = _opt("auto", choices=("auto", "jacobi", "ssor", "mg"),
                                doc="PCG preconditioner: 'ssor' (symmetric SOR with Eisenstat's trick; serial "
-                                   "loops, i.e. the CPU), 'jacobi' (any backend); 'auto' = ssor on the CPU, "
-                                   "jacobi elsewhere")
+                                   "loops, i.e. the CPU), 'mg' (aggregation multigrid on the neighbour grid's "
+                                   "cells, W-cycle with Gauss-Seidel sweeps; serial loops), 'jacobi' (any "
+                                   "backend); 'auto' = ssor on the CPU, jacobi elsewhere")
     ssor_omega: float = _opt(1.6, lo=0.0, hi=2.0, lo_open=True, hi_open=True,
                              doc="SSOR relaxation factor (0 < omega < 2)")
     reorder_every: int = _opt(10, lo=1, doc="steps between re-sorting the PPE rows by height, then x "

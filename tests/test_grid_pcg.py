@@ -150,3 +150,125 @@ def test_reused_neighbour_list_holds_every_pair_the_sums_use(model):
     s = MPSSolver(block_case((0.0, 0.0), (0.05, 0.05), l0=0.01, **model))
     radii = [s.const.re_n, s.const.re_lap] + ([s.const.re_grad] if s.const.grad_sqrt else [])
     assert s.grid.cutoff - 2 * s.half_skin >= max(radii) - 1e-12
+
+
+# ---------------------------------------------------------------------- the multigrid preconditioner
+CELL = 2.5      # lattice spacings per cell of the tests' multigrid (the PPE's is re + skin = 2.8 l0)
+
+
+def lattice_rows(k):
+    """A k x k lattice operator like the PPE's: 8 neighbours (weights 1 and 0.3), rows by height
+    then x, and a Dirichlet row above the top (its weights stay on the diagonal). Returns the rows,
+    the diagonal, each row's cell coordinates and the dense matrix (None above 4 096 rows)."""
+    rows, diag, cells = [], [], []
+    for j in range(k):
+        for i in range(k):
+            e, d = [], 0.0
+            for di, dj, w in ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
+                              (1, 1, 0.3), (-1, 1, 0.3), (1, -1, 0.3), (-1, -1, 0.3)):
+                ii, jj = i + di, j + dj
+                if 0 <= ii < k and 0 <= jj < k:
+                    e.append(((jj * k + ii), -w))
+                    d += w
+                elif jj == k:
+                    d += w
+            rows.append(e)
+            diag.append(d)
+            cells.append((int(i // CELL), int(j // CELL)))
+    A = None
+    if k * k <= 4096:
+        A = np.diag(diag)
+        for r, e in enumerate(rows):
+            for c, v in e:
+                A[r, c] = v
+    return rows, np.array(diag), np.array(cells), A
+
+
+def mg_solver(k_max, tol=1e-10):
+    dims = (int(np.ceil(k_max / CELL)),) * 2
+    return PCG(k_max * k_max, 8, ti.f64, True, tol=tol, max_iter=5000, preconditioner="mg", cells=(2, dims))
+
+
+def load_lattice(solver, k, b):
+    rows, diag, cells, A = lattice_rows(k)
+    solver.set_rows(rows, diag)
+    if solver.mg is not None:
+        solver.mg.set_cells(cells)
+    full = np.zeros(solver.n_max)
+    full[:len(b)] = b
+    solver.b.from_numpy(full)
+    solver.x.fill(0.0)
+    return A
+
+
+def test_multigrid_cycle_schedule_visits_each_level_as_a_w_then_v_cycle():
+    """Level l is visited 2^min(l, w) times (W-cycle on the w finest levels, V below), every visit
+    but the coarsest's is a forward sweep, a restriction, the coarser visits, a prolongation and a
+    backward sweep, and the whole cycle is a palindrome of its sweeps (what makes M symmetric)."""
+    from taichi_mps.core.multigrid import COARSE, POST, PRE, cycle_schedule, level_dims
+    assert level_dims((20, 9)) == [(20, 9), (10, 5), (5, 3), (3, 2)]
+    ops = cycle_schedule(5, "W", w_levels=2)
+    for lev in range(5):
+        assert sum(1 for o in ops if o == (PRE, lev)) == 2 ** min(lev, 2)
+        assert sum(1 for o in ops if o == (POST, lev)) == 2 ** min(lev, 2)
+    assert sum(1 for o in ops if o == (COARSE, 5)) == 4
+    sweeps = [(0 if o[0] == PRE else 1, o[1]) for o in ops if o[0] in (PRE, POST)]
+    assert [lev for _, lev in sweeps] == [lev for _, lev in reversed(sweeps)]
+    assert cycle_schedule(3, "V") == [(PRE, 0), (1, 0), (PRE, 1), (1, 1), (PRE, 2), (1, 2), (COARSE, 3),
+                                      (3, 2), (POST, 2), (3, 1), (POST, 1), (3, 0), (POST, 0)]
+
+
+def test_multigrid_preconditioner_is_symmetric_positive_definite():
+    """CG needs M symmetric positive definite: M applied to every unit vector of a 12 x 12 lattice
+    (144 rows, four levels) gives a matrix symmetric to round-off (1e-12 of its largest entry) with
+    all eigenvalues positive, and M A has eigenvalues within (0, 2): the cycle reduces every error."""
+    k = 12
+    solver = mg_solver(k)
+    A = load_lattice(solver, k, np.zeros(k * k))
+    n = k * k
+    M = np.zeros((n, n))
+    for c in range(n):
+        e = np.zeros(solver.n_max)
+        e[c] = 1.0
+        solver.r.from_numpy(e)
+        solver._apply_mg()
+        M[:, c] = solver.z.to_numpy()[:n]
+    assert solver.mg.n_levels >= 3
+    assert np.abs(M - M.T).max() <= 1e-12 * np.abs(M).max()
+    assert np.linalg.eigvalsh(0.5 * (M + M.T)).min() > 0.0
+    ev = np.linalg.eigvals(M @ A).real
+    assert ev.min() > 0.0 and ev.max() < 2.0, (ev.min(), ev.max())
+
+
+def test_multigrid_pcg_equals_dense_solve_and_its_iterations_stay_flat():
+    """The multigrid PCG solves a 40 x 40 lattice to the dense solution (relative error 1e-8 at a
+    residual tolerance of 1e-10, this operator's condition number being about 1e3). From 32 x 32
+    to 128 x 128 (16 times the rows) its iteration count may grow by at most 1.5 times, where
+    SSOR's (lexicographic order, omega 1.6) grows by more than 2.5 times: the grid-independence
+    that is the preconditioner's point (measured 20 -> 26 and 40 -> 128)."""
+    rng = np.random.default_rng(3)
+    solver = mg_solver(128)
+    A = load_lattice(solver, 40, b := rng.standard_normal(1600))
+    it, res, ok = solver.solve()
+    x = solver.x.to_numpy()[:1600]
+    assert ok and res <= 1e-10
+    assert np.linalg.norm(x - np.linalg.solve(A, b)) / np.linalg.norm(x) < 1e-8
+    its = {}
+    for pre in ("mg", "ssor"):
+        s = solver if pre == "mg" else PCG(128 * 128, 8, ti.f64, True, tol=1e-10, max_iter=5000,
+                                           preconditioner="ssor")
+        for k in (32, 128):
+            load_lattice(s, k, rng.standard_normal(k * k))
+            it, res, ok = s.solve()
+            assert ok
+            its[pre, k] = it
+    assert its["mg", 128] <= 1.5 * its["mg", 32], its
+    assert its["ssor", 128] > 2.5 * its["ssor", 32], its
+    assert its["mg", 128] < 0.3 * its["ssor", 128], its
+
+
+def test_pcg_rejects_multigrid_without_its_cells_or_in_parallel_mode():
+    with pytest.raises(ValueError, match="cell grid"):
+        PCG(4, 2, ti.f64, True, tol=1e-8, max_iter=10, preconditioner="mg")
+    with pytest.raises(ValueError, match="serial"):
+        PCG(4, 2, ti.f64, False, tol=1e-8, max_iter=10, preconditioner="mg", cells=(2, (2, 2)))

@@ -20,12 +20,18 @@ def _run(pre, steps=60):
     return s
 
 
-def test_ssor_step_equals_jacobi_step():
-    """Both preconditioners solve the same PPE to a relative residual of 1e-12, so after 60 steps
+@pytest.fixture(scope="module")
+def jacobi_run():
+    return _run("jacobi")
+
+
+@pytest.mark.parametrize("pre", ["ssor", "mg"])
+def test_ssor_and_multigrid_steps_equal_the_jacobi_step(jacobi_run, pre):
+    """The preconditioners solve the same PPE to a relative residual of 1e-12, so after 60 steps
     (0.03 s, the water falling and the dam moving) positions may differ only by round-off carried
     through the solve: 1e-9 m is 1e-7 l0; pressures within 1e-6 of their scale rho g H."""
-    a, b = _run("jacobi"), _run("ssor")
-    assert a.pcg.preconditioner == "jacobi" and b.pcg.preconditioner == "ssor"
+    a, b = jacobi_run, _run(pre)
+    assert a.pcg.preconditioner == "jacobi" and b.pcg.preconditioner == pre
     act = a.active.to_numpy().astype(bool)
     assert np.array_equal(act, b.active.to_numpy().astype(bool))
     dx = np.abs(a.x.to_numpy()[act] - b.x.to_numpy()[act]).max()

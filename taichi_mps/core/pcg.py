@@ -13,7 +13,9 @@ launch (fastest on the CPU for scenes of a few thousand unknowns, where each par
 costs more in thread wake-ups than its arithmetic), *parallel* launches one kernel per
 ``check_every`` iterations with the CG scalars kept in fields (GPUs, large scenes).
 
-Preconditioners: ``"jacobi"`` (both modes) and ``"ssor"`` (serial mode only): symmetric SOR,
+Preconditioners: ``"jacobi"`` (both modes), ``"mg"`` (serial mode only: the aggregation multigrid
+of ``multigrid.py``, whose iterations barely grow with resolution) and ``"ssor"`` (serial mode
+only): symmetric SOR,
 M = (D/w + L) (D/w)^-1 (D/w + U), applied with Eisenstat's trick (Eisenstat 1981, SIAM J. Sci.
 Stat. Comput. 2:1). CG then runs on the split system A^ = (D/w + L)^-1 A (D/w + U)^-1 with the
 preconditioner z = (D/w) r^, and one product A^ v costs one backward and one forward triangular
@@ -35,11 +37,14 @@ RZ, RR, BB, PQ, ALPHA, BETA, RZNEW, TOL2 = range(8)
 @ti.data_oriented
 class PCG:
     def __init__(self, n_max, capacity, real, serial, tol, max_iter, check_every=4,
-                 preconditioner="jacobi", omega=1.6):
-        if preconditioner not in ("jacobi", "ssor"):
-            raise ValueError(f"preconditioner {preconditioner!r}: expected 'jacobi' or 'ssor'")
-        if preconditioner == "ssor" and not serial:
-            raise ValueError("the 'ssor' preconditioner needs serial loops (CPU); use 'jacobi' in parallel mode")
+                 preconditioner="jacobi", omega=1.6, cells=None):
+        if preconditioner not in ("jacobi", "ssor", "mg"):
+            raise ValueError(f"preconditioner {preconditioner!r}: expected 'jacobi', 'ssor' or 'mg'")
+        if preconditioner in ("ssor", "mg") and not serial:
+            raise ValueError(f"the {preconditioner!r} preconditioner needs serial loops (CPU); "
+                             "use 'jacobi' in parallel mode")
+        if preconditioner == "mg" and cells is None:
+            raise ValueError("the 'mg' preconditioner needs the cell grid: cells = (dim, dims)")
         if not 0.0 < omega < 2.0:
             raise ValueError(f"SSOR omega = {omega}: expected 0 < omega < 2")
         self.preconditioner = preconditioner
@@ -69,6 +74,11 @@ class PCG:
             self.t = ti.field(real, n_max)
             self.dinv = ti.field(real, n_max)   # w / D
             self.y = ti.field(real, n_max)
+        self.mg = None
+        self.has_mg = preconditioner == "mg"
+        if preconditioner == "mg":
+            from .multigrid import CellMultigrid
+            self.mg = CellMultigrid(cells[0], cells[1], n_max, real)   # the caller fills mg.agg per row
         self.s = ti.field(real, 8)
         self.iters = ti.field(ti.i32, ())
         self.done = ti.field(ti.i32, ())
@@ -325,9 +335,60 @@ class PCG:
                     self.p[i] = self.z[i] + self.s[BETA] * self.p[i]
         self._finish()
 
+    # ------------------------------------------------------------------ serial multigrid-preconditioned
+    @ti.kernel
+    def _solve_mg(self):
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            m = self.nrows[None]
+            self._start()
+            self.mg.setup(self)
+            for i in range(m):
+                self.r[i] = self.b[i] - self._apply(i, self.x)
+                self.s[RR] += self.r[i] * self.r[i]
+                self.s[BB] += self.b[i] * self.b[i]
+            self._finish_init()
+            if self.s[BB] == 0.0:
+                for i in range(m):
+                    self.x[i] = 0.0
+            first = 1
+            while self.done[None] == 0:
+                if first == 0:
+                    self.s[PQ] = 0.0
+                    for i in range(m):
+                        self._q_row(i)
+                    a = self._alpha()
+                    for i in range(m):
+                        self.x[i] += a * self.p[i]
+                        self.r[i] -= a * self.q[i]
+                        self.s[RR] += self.r[i] * self.r[i]
+                if self.s[RR] > self.s[TOL2]:       # z = M r: the cycle, written once in the kernel
+                    self.mg.apply(self, self.r, self.z)
+                    for i in range(m):
+                        self.s[RZNEW] += self.r[i] * self.z[i]
+                bt = 0.0
+                if first == 1:
+                    self.s[RZ] = self.s[RZNEW]
+                    first = 0
+                else:
+                    bt = self._beta()
+                for i in range(m):
+                    self.p[i] = self.z[i] + bt * self.p[i]
+            self._finish()
+
+    @ti.kernel
+    def _apply_mg(self):
+        """z = M r alone (tests): the multigrid preconditioner of the loaded matrix."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            self.mg.setup(self)
+            self.mg.apply(self, self.r, self.z)
+
     def solve(self):
         """Solve A x = b from the current x (warm start). Returns (iterations, residual, converged)."""
-        if self.ssor:
+        if self.mg is not None:
+            self._solve_mg()
+        elif self.ssor:
             self._solve_ssor()
         elif self.serial:
             self._solve_serial()

@@ -153,12 +153,13 @@ class MPSSolver:
         pre = case.solver.preconditioner
         if pre == "auto":
             pre = "ssor" if self.serial_cg else "jacobi"
-        if pre == "ssor" and not self.serial_cg:
-            raise CaseError("solver.preconditioner = 'ssor': expected 'jacobi' or 'auto' on this backend, "
-                            "since SSOR sweeps are sequential and run on the CPU only")
+        if pre in ("ssor", "mg") and not self.serial_cg:
+            raise CaseError(f"solver.preconditioner = {pre!r}: expected 'jacobi' or 'auto' on this backend, "
+                            "since its sweeps are sequential and run on the CPU only")
         n_rows_max = int((self.parts.kind != DUMMY).sum())    # dummies never get a PPE row
         self.pcg = PCG(n_rows_max, cap, real, self.serial_cg, case.solver.cg_tol, case.solver.cg_max_iter,
-                       case.solver.cg_check_every, pre, case.solver.ssor_omega)
+                       case.solver.cg_check_every, pre, case.solver.ssor_omega,
+                       cells=(self.dim, self.grid.dims))
         self.row_of = ti.field(ti.i32, N)
         self.part_of = ti.field(ti.i32, N)
         self.row_room = ti.field(ti.i32, N)          # non-dummy neighbours within re_lap: a row's entries
@@ -442,6 +443,10 @@ class MPSSolver:
                 if self.row_of[i] > 0:
                     self.row_of[i] = m
                     self.part_of[m] = i
+                    if ti.static(self.pcg.has_mg):
+                        # the row's aggregate: its cell at the present position, so a row's entries
+                        # (neighbours within re_lap, less than a cell) lie in adjacent cells
+                        self.pcg.mg.set_row_cell(m, self.grid.cell_coord(self.x[i]))
                     # the row's segment of the matrix arrays: room for every listed neighbour
                     self.pcg.beg[m] = seg
                     seg += self.row_room[i]
