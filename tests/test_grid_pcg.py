@@ -1,4 +1,6 @@
 """Binning against brute force; the PCG against a dense solve."""
+import functools
+
 import numpy as np
 import pytest
 import taichi as ti
@@ -156,6 +158,7 @@ def test_reused_neighbour_list_holds_every_pair_the_sums_use(model):
 CELL = 2.5      # lattice spacings per cell of the tests' multigrid (the PPE's is re + skin = 2.8 l0)
 
 
+@functools.lru_cache(maxsize=None)
 def lattice_rows(k):
     """A k x k lattice operator like the PPE's: 8 neighbours (weights 1 and 0.3), rows by height
     then x, and a Dirichlet row above the top (its weights stay on the diagonal). Returns the rows,
@@ -272,3 +275,42 @@ def test_pcg_rejects_multigrid_without_its_cells_or_in_parallel_mode():
         PCG(4, 2, ti.f64, True, tol=1e-8, max_iter=10, preconditioner="mg")
     with pytest.raises(ValueError, match="serial"):
         PCG(4, 2, ti.f64, False, tol=1e-8, max_iter=10, preconditioner="mg", cells=(2, (2, 2)))
+
+
+def test_multigrid_pcg_equals_dense_solve_in_3d():
+    """The 3D stencils (27 offsets, 2 x 2 x 2 merging): a 10 x 10 x 10 lattice with 6 neighbours and
+    a Dirichlet layer above the top, cells of 2.5 spacings (two coarse levels), solved to a relative
+    residual of 1e-10, equals the dense solution to 1e-8."""
+    k = 10
+    idx = lambda i, j, l: (j * k + l) * k + i
+    rows, diag, cells = [], [], []
+    for j in range(k):
+        for l in range(k):
+            for i in range(k):
+                e, d = [], 0.0
+                for di, dj, dl in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)):
+                    ii, jj, ll = i + di, j + dj, l + dl
+                    if 0 <= ii < k and 0 <= jj < k and 0 <= ll < k:
+                        e.append((idx(ii, jj, ll), -1.0))
+                        d += 1.0
+                    elif jj == k:
+                        d += 1.0
+                rows.append(e)
+                diag.append(d)
+                cells.append((int(i // CELL), int(j // CELL), int(l // CELL)))
+    n = k ** 3
+    A = np.diag(diag)
+    for r, e in enumerate(rows):
+        for c, v in e:
+            A[r, c] = v
+    dims = (int(np.ceil(k / CELL)),) * 3
+    solver = PCG(n, 6, ti.f64, True, tol=1e-10, max_iter=500, preconditioner="mg", cells=(3, dims))
+    solver.set_rows(rows, np.array(diag))
+    solver.mg.set_cells(cells)
+    b = np.random.default_rng(5).standard_normal(n)
+    solver.b.from_numpy(b)
+    solver.x.fill(0.0)
+    it, res, ok = solver.solve()
+    x = solver.x.to_numpy()
+    assert ok and solver.mg.n_levels >= 2
+    assert np.linalg.norm(x - np.linalg.solve(A, b)) / np.linalg.norm(x) < 1e-8

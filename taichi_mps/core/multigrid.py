@@ -82,7 +82,6 @@ class CellMultigrid:
         offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
         self.S = 3 ** self.dim
         self.center = (self.S - 1) // 2
-        self.offsets = [[((s // 3 ** k) % 3) - 1 for k in range(self.dim)] for s in range(self.S)]
         total = int(offs[-1])
         self.A = ti.field(real, (total, self.S))
         self.b = ti.field(real, total)
@@ -124,6 +123,14 @@ class CellMultigrid:
         self.agg.from_numpy(idx)
 
     # ------------------------------------------------------------------ cell arithmetic
+    @ti.func
+    def _offset(self, s):
+        """Offset of stencil entry s: component q is (s // 3^q) % 3 - 1."""
+        v = ti.Vector([0] * self.dim, dt=ti.i32)
+        for q in ti.static(range(self.dim)):
+            v[q] = (s // 3 ** q) % 3 - 1
+        return v
+
     @ti.func
     def _coords(self, lev, c):
         """Cell coordinates of flat index c (within level lev >= 1); the neighbour grid's order."""
@@ -179,8 +186,8 @@ class CellMultigrid:
             self.act[o + k] = c
             self.nact[lev - 1] += 1
             v = self._coords(lev, c)
-            for s in ti.static(range(self.S)):
-                self.nbr[o + k, s] = self._index(lev, v + ti.Vector(self.offsets[s], dt=ti.i32))
+            for s in range(self.S):
+                self.nbr[o + k, s] = self._index(lev, v + self._offset(s))
 
     @ti.func
     def setup(self, pcg: ti.template()):
@@ -192,7 +199,7 @@ class CellMultigrid:
             for k in range(self.nact[lev - 1]):
                 c = self.act[o + k]
                 self.mark[o + c] = 0
-                for s in ti.static(range(self.S)):
+                for s in range(self.S):
                     self.A[o + c, s] = 0.0
             self.nact[lev - 1] = 0
         o1 = self.off[0]
@@ -213,11 +220,12 @@ class CellMultigrid:
                 parent = self._index(lev, v // 2)
                 self._activate(lev, parent)
                 a = v % 2
-                for s in ti.static(range(self.S)):
+                for s in range(self.S):
+                    o_s = self._offset(s)
                     t = 0
                     for q in ti.static(range(self.dim)):
                         # the neighbour c + o lies in the parent's neighbour floor((a + o) / 2)
-                        t += ((a[q] + self.offsets[s][q] + 2) // 2) * 3 ** q
+                        t += ((a[q] + o_s[q] + 2) // 2) * 3 ** q
                     self.A[co + parent, t] += self.A[fo + c, s]
 
     # ------------------------------------------------------------------ smoothing
@@ -225,10 +233,16 @@ class CellMultigrid:
     def _stencil_dot(self, o, k, c):
         """sum over the off-centre stencil of listed cell k (cell c) of A x."""
         acc = 0.0
-        for s in ti.static(range(self.S)):
-            if ti.static(s != self.center):
+        if ti.static(self.dim == 2):            # unrolled: the sweeps' inner loop
+            for s in ti.static(range(self.S)):
+                if ti.static(s != self.center):
+                    nb = self.nbr[o + k, s]
+                    if nb >= 0:
+                        acc += self.A[o + c, s] * self.x[o + nb]
+        else:                                   # a loop: 27 unrolled entries make 3D compile for a minute
+            for s in range(self.S):
                 nb = self.nbr[o + k, s]
-                if nb >= 0:
+                if s != self.center and nb >= 0:
                     acc += self.A[o + c, s] * self.x[o + nb]
         return acc
 
