@@ -155,10 +155,6 @@ class CellMultigrid:
             idx = idx * d + v[a]
         return idx if inside else -1
 
-    @ti.func
-    def _size(self, lev):
-        return self.off[lev] - self.off[lev - 1]
-
     # ------------------------------------------------------------------ set-up (Galerkin products)
     @ti.func
     def _add_entry(self, pcg: ti.template(), row, vi, k):

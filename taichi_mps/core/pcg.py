@@ -74,11 +74,12 @@ class PCG:
             self.t = ti.field(real, n_max)
             self.dinv = ti.field(real, n_max)   # w / D
             self.y = ti.field(real, n_max)
+        self.has_mg = preconditioner == "mg"     # a plain bool, for ti.static in the caller's kernels
         self.mg = None
-        self.has_mg = preconditioner == "mg"
-        if preconditioner == "mg":
+        if self.has_mg:
             from .multigrid import CellMultigrid
-            self.mg = CellMultigrid(cells[0], cells[1], n_max, real)   # the caller fills mg.agg per row
+            # the caller gives each row its cell (mg.set_row_cell) as it numbers the rows
+            self.mg = CellMultigrid(cells[0], cells[1], n_max, real)
         self.s = ti.field(real, 8)
         self.iters = ti.field(ti.i32, ())
         self.done = ti.field(ti.i32, ())
@@ -386,7 +387,7 @@ class PCG:
 
     def solve(self):
         """Solve A x = b from the current x (warm start). Returns (iterations, residual, converged)."""
-        if self.mg is not None:
+        if self.has_mg:
             self._solve_mg()
         elif self.ssor:
             self._solve_ssor()
