@@ -213,8 +213,13 @@ class Solver:
     preconditioner: str = _opt("auto", choices=("auto", "jacobi", "ssor", "mg"),
                                doc="PCG preconditioner: 'ssor' (symmetric SOR with Eisenstat's trick; serial "
                                    "loops, i.e. the CPU), 'mg' (aggregation multigrid on the neighbour grid's "
-                                   "cells, W-cycle with Gauss-Seidel sweeps; serial loops), 'jacobi' (any "
-                                   "backend); 'auto' = ssor on the CPU, jacobi elsewhere")
+                                   "cells, W-cycle with multicolour Gauss-Seidel sweeps; any backend, the same "
+                                   "answer serial or parallel), 'jacobi' (any backend); 'auto' = ssor on the "
+                                   "CPU, jacobi elsewhere")
+    loops: str = _opt("auto", choices=("auto", "serial", "parallel"),
+                      doc="the step's loops: 'auto' = the particle loops serial on the CPU below 60 000 particles "
+                          "and the PCG serial on every CPU, all parallel on GPUs; 'serial' or 'parallel' = "
+                          "both so (with 'parallel' the CPU's PCG takes 'jacobi' or 'mg')")
     ssor_omega: float = _opt(1.6, lo=0.0, hi=2.0, lo_open=True, hi_open=True,
                              doc="SSOR relaxation factor (0 < omega < 2)")
     reorder_every: int = _opt(10, lo=1, doc="steps between re-sorting the PPE rows by height, then x "

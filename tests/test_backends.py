@@ -23,8 +23,9 @@ from helpers import case_file
 ROOT = Path(__file__).resolve().parents[1]
 L0 = 0.008
 END = 0.01            # 100 steps of dt = 1e-4 s; a snapshot at 0 and at END
-# the same numerics on both: f32 (what every backend has), Jacobi-PCG (SSOR needs serial loops)
-SETS = ["domain.l0=0.008", 'solver.precision="f32"', 'solver.preconditioner="jacobi"', "solver.cg_tol=1e-6"]
+# the same numerics on both: f32 (what every backend has), Jacobi-PCG (SSOR needs serial loops) or
+# the multigrid (parallel loops on Vulkan, serial on the CPU: the same arithmetic in the same order)
+SETS = ["domain.l0=0.008", 'solver.precision="f32"', "solver.cg_tol=1e-6"]
 
 # Tolerances. The two runs differ only by f32 round-off: the backends sum in different orders
 # (the CPU runs its particle loops and the CG serially, Vulkan in parallel with atomic reductions),
@@ -38,6 +39,9 @@ TOL_X = 1e-3 * L0          # [m]
 TOL_V = 1e-3               # of the largest speed
 TOL_P = 1e-3               # of the largest pressure
 TOL_CG = 0.05              # mean CG iterations per step, relative
+# With the multigrid (measured: the same iteration count at every one of the 100 steps, positions
+# 7.5e-9 m apart, pressures 1.3e-6 of the largest), every step's count within 10 % of the CPU's
+TOL_CG_STEP_MG = 0.10
 
 
 def _run(arch, out, extra=(), end=END):
@@ -54,8 +58,10 @@ def _stats(out):
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
-def test_vulkan_and_cpu_agree_on_a_short_dam_break(tmp_path):
-    vk = _run("vulkan", tmp_path / "vulkan", SETS)
+@pytest.mark.parametrize("pre", ["jacobi", "mg"])
+def test_vulkan_and_cpu_agree_on_a_short_dam_break(tmp_path, pre):
+    sets = SETS + [f'solver.preconditioner="{pre}"']
+    vk = _run("vulkan", tmp_path / "vulkan", sets)
     if vk.returncode == 3 and "could not start" in vk.stderr:
         msg = f"Vulkan does not start here: {vk.stderr.strip().splitlines()[-1]}"
         if os.environ.get("CI"):
@@ -63,7 +69,7 @@ def test_vulkan_and_cpu_agree_on_a_short_dam_break(tmp_path):
         pytest.skip(msg)
     assert vk.returncode == 0, vk.stdout[-2000:] + vk.stderr[-3000:]
     assert "backend: vulkan, f32" in vk.stdout
-    cpu = _run("cpu", tmp_path / "cpu", SETS)
+    cpu = _run("cpu", tmp_path / "cpu", sets)
     assert cpu.returncode == 0, cpu.stderr[-3000:]
     assert "backend: cpu, f32" in cpu.stdout
 
@@ -86,6 +92,8 @@ def test_vulkan_and_cpu_agree_on_a_short_dam_break(tmp_path):
     assert np.abs(sa["n_surface"] - sb["n_surface"]).max() <= 1
     assert np.abs(sa["p_abs_max"] - sb["p_abs_max"]).max() <= TOL_P * sb["p_abs_max"].max()
     assert abs(sa["cg_iters"].mean() - sb["cg_iters"].mean()) <= TOL_CG * sb["cg_iters"].mean()
+    if pre == "mg":
+        assert (np.abs(sa["cg_iters"] - sb["cg_iters"]) <= TOL_CG_STEP_MG * sb["cg_iters"]).all()
 
 
 @pytest.mark.parametrize("arch", ["metal", "cuda"])

@@ -192,8 +192,26 @@ def mg_solver(k_max, tol=1e-10):
     return PCG(k_max * k_max, 8, ti.f64, True, tol=tol, max_iter=5000, preconditioner="mg", cells=(2, dims))
 
 
+def colour_numbered(rows, diag, cells, dims):
+    """The same matrix with its rows renumbered in the multigrid's colour order (as the PPE
+    assembly numbers them); returns it and the permutation (new row -> old row)."""
+    from taichi_mps.core.multigrid import row_order
+    perm = row_order(cells, dims)
+    new_of = np.empty_like(perm)
+    new_of[perm] = np.arange(len(perm))
+    rows2 = [[(int(new_of[c]), v) for c, v in rows[o]] for o in perm]
+    return rows2, np.asarray(diag)[perm], np.asarray(cells)[perm], perm
+
+
 def load_lattice(solver, k, b):
+    """Load the k x k lattice and right-hand side b (in the lattice's own order); the multigrid's
+    rows are numbered in its colour order. Returns the dense matrix and the permutation (None
+    where the rows keep the lattice's order)."""
     rows, diag, cells, A = lattice_rows(k)
+    perm = None
+    if solver.mg is not None:
+        rows, diag, cells, perm = colour_numbered(rows, diag, cells, solver.mg.levels[0])
+        b = np.asarray(b)[perm]
     solver.set_rows(rows, diag)
     if solver.mg is not None:
         solver.mg.set_cells(cells)
@@ -201,7 +219,17 @@ def load_lattice(solver, k, b):
     full[:len(b)] = b
     solver.b.from_numpy(full)
     solver.x.fill(0.0)
-    return A
+    return A, perm
+
+
+def solution(solver, perm, n):
+    """x in the lattice's own order."""
+    x = solver.x.to_numpy()[:n]
+    if perm is None:
+        return x
+    out = np.empty(n)
+    out[perm] = x
+    return out
 
 
 def test_multigrid_cycle_schedule_visits_each_level_as_a_w_then_v_cycle():
@@ -227,7 +255,8 @@ def test_multigrid_preconditioner_is_symmetric_positive_definite():
     all eigenvalues positive, and M A has eigenvalues within (0, 2): the cycle reduces every error."""
     k = 12
     solver = mg_solver(k)
-    A = load_lattice(solver, k, np.zeros(k * k))
+    A, perm = load_lattice(solver, k, np.zeros(k * k))
+    A = A[np.ix_(perm, perm)]           # the matrix as the multigrid numbers its rows
     n = k * k
     M = np.zeros((n, n))
     for c in range(n):
@@ -251,9 +280,9 @@ def test_multigrid_pcg_equals_dense_solve_and_its_iterations_stay_flat():
     that is the preconditioner's point (measured 20 -> 26 and 40 -> 128)."""
     rng = np.random.default_rng(3)
     solver = mg_solver(128)
-    A = load_lattice(solver, 40, b := rng.standard_normal(1600))
+    A, perm = load_lattice(solver, 40, b := rng.standard_normal(1600))
     it, res, ok = solver.solve()
-    x = solver.x.to_numpy()[:1600]
+    x = solution(solver, perm, 1600)
     assert ok and res <= 1e-10
     assert np.linalg.norm(x - np.linalg.solve(A, b)) / np.linalg.norm(x) < 1e-8
     its = {}
@@ -270,11 +299,55 @@ def test_multigrid_pcg_equals_dense_solve_and_its_iterations_stay_flat():
     assert its["mg", 128] < 0.3 * its["ssor", 128], its
 
 
-def test_pcg_rejects_multigrid_without_its_cells_or_in_parallel_mode():
+def test_pcg_rejects_multigrid_without_its_cells_and_ssor_in_parallel_mode():
     with pytest.raises(ValueError, match="cell grid"):
         PCG(4, 2, ti.f64, True, tol=1e-8, max_iter=10, preconditioner="mg")
     with pytest.raises(ValueError, match="serial"):
-        PCG(4, 2, ti.f64, False, tol=1e-8, max_iter=10, preconditioner="mg", cells=(2, (2, 2)))
+        PCG(4, 2, ti.f64, False, tol=1e-8, max_iter=10, preconditioner="ssor")
+
+
+def test_multigrid_rejects_rows_out_of_its_colour_order():
+    solver = mg_solver(8)
+    rows, diag, cells, _ = lattice_rows(8)
+    solver.set_rows(rows, diag)
+    with pytest.raises(ValueError, match="colour order"):
+        solver.mg.set_cells(cells)       # the lattice's own order: by height, then x
+
+
+def test_colour_order_puts_no_two_neighbouring_cells_in_one_colour():
+    """The multicolour sweep's premise: cells of one colour are never neighbours (their coordinates
+    differ by 2 or more along some axis, or they are the same cell), in 2D and 3D."""
+    from taichi_mps.core.multigrid import colour_order
+    for dims in ((5, 4), (3, 4, 5)):
+        order, starts = colour_order(dims)
+        assert sorted(order.tolist()) == list(range(int(np.prod(dims))))
+        assert starts[0] == 0 and starts[-1] == np.prod(dims) and len(starts) == 2 ** len(dims) + 1
+        v = np.array(np.unravel_index(order, dims)).T
+        for k in range(2 ** len(dims)):
+            block = v[starts[k]:starts[k + 1]]
+            d = np.abs(block[:, None, :] - block[None, :, :]).max(axis=2)
+            assert not ((d == 1)).any()
+
+
+def test_multigrid_pcg_gives_the_same_bits_in_parallel_and_serial_mode():
+    """Rows numbered in colour order make the multicolour sweeps the sequential Gauss-Seidel, and
+    every sum is taken in a fixed order, so the parallel mode (one loop per colour, level 1 swept in
+    parallel too) reproduces the serial solve exactly: the same iterations and the same x, bit for
+    bit, on a 40 x 40 lattice."""
+    rng = np.random.default_rng(11)
+    b = rng.standard_normal(1600)
+    got = {}
+    for serial in (True, False):
+        s = PCG(1600, 8, ti.f64, serial, tol=1e-10, max_iter=500, preconditioner="mg",
+                cells=(2, (16, 16)), mg_options=dict(serial_below=64))
+        assert s.mg.split == 2              # level 1 (256 cells) in the kernel's own loops
+        A, perm = load_lattice(s, 40, b)
+        it, res, ok = s.solve()
+        assert ok
+        got[serial] = it, solution(s, perm, 1600)
+    assert got[True][0] == got[False][0]
+    assert np.array_equal(got[True][1], got[False][1])
+    assert np.linalg.norm(got[True][1] - np.linalg.solve(A, b)) / np.linalg.norm(got[True][1]) < 1e-8
 
 
 def test_multigrid_pcg_equals_dense_solve_in_3d():
@@ -305,12 +378,13 @@ def test_multigrid_pcg_equals_dense_solve_in_3d():
             A[r, c] = v
     dims = (int(np.ceil(k / CELL)),) * 3
     solver = PCG(n, 6, ti.f64, True, tol=1e-10, max_iter=500, preconditioner="mg", cells=(3, dims))
-    solver.set_rows(rows, np.array(diag))
+    rows, diag, cells, perm = colour_numbered(rows, diag, cells, dims)
+    solver.set_rows(rows, diag)
     solver.mg.set_cells(cells)
     b = np.random.default_rng(5).standard_normal(n)
-    solver.b.from_numpy(b)
+    solver.b.from_numpy(b[perm])
     solver.x.fill(0.0)
     it, res, ok = solver.solve()
-    x = solver.x.to_numpy()
+    x = solution(solver, perm, n)
     assert ok and solver.mg.n_levels >= 2
     assert np.linalg.norm(x - np.linalg.solve(A, b)) / np.linalg.norm(x) < 1e-8

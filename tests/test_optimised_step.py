@@ -40,6 +40,33 @@ def test_ssor_and_multigrid_steps_equal_the_jacobi_step(jacobi_run, pre):
     assert dp < 1e-6 * 1000 * 9.81 * 0.2, dp
 
 
+def test_multigrid_step_is_the_same_in_parallel_and_serial_loops():
+    """With the multigrid the whole step is gathers in a fixed order, so 40 steps with parallel
+    particle loops and the parallel PCG give the same positions, pressures and velocities, bit for
+    bit, as the serial loops; and the rows are numbered in the multigrid's colour order, each row's
+    entries within the 3 x 3 cells around its own."""
+    from taichi_mps.core.multigrid import row_order
+    out = []
+    for serial in (True, False):
+        case = case_file("gradual_dam_2d", **{"domain.l0": 0.008, "solver.preconditioner": "mg"})
+        s = MPSSolver(case, serial=serial)
+        assert s.pcg.serial == serial
+        for _ in range(40):
+            assert s.step()["cg_converged"]
+        out.append(s)
+    a, b = out
+    for f in ("x", "p", "v"):
+        assert np.array_equal(getattr(a, f).to_numpy(), getattr(b, f).to_numpy()), f
+    m = a.pcg.nrows[None]
+    cells = a.pcg.mg.agg_v.to_numpy()[:m]
+    assert np.array_equal(row_order(cells, a.grid.dims), np.arange(m))
+    col, beg, uend = a.pcg.col.to_numpy(), a.pcg.beg.to_numpy()[:m], a.pcg.uend.to_numpy()[:m]
+    nlo, ubeg = a.pcg.nlo.to_numpy()[:m], a.pcg.ubeg.to_numpy()[:m]
+    for r in range(m):
+        js = np.concatenate([col[beg[r]:beg[r] + nlo[r]], col[ubeg[r]:uend[r]]])
+        assert (np.abs(cells[js] - cells[r]) <= 1).all()
+
+
 def test_probes_equal_brute_force_sum():
     s = _run("auto", steps=20)
     snap = s.snapshot()

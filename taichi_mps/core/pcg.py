@@ -13,8 +13,9 @@ launch (fastest on the CPU for scenes of a few thousand unknowns, where each par
 costs more in thread wake-ups than its arithmetic), *parallel* launches one kernel per
 ``check_every`` iterations with the CG scalars kept in fields (GPUs, large scenes).
 
-Preconditioners: ``"jacobi"`` (both modes), ``"mg"`` (serial mode only: the aggregation multigrid
-of ``multigrid.py``, whose iterations barely grow with resolution) and ``"ssor"`` (serial mode
+Preconditioners: ``"jacobi"`` (both modes), ``"mg"`` (both modes, the same answer bit for bit: the
+multicolour aggregation multigrid of ``multigrid.py``, whose iterations barely grow with resolution;
+the caller numbers the rows in its colour order) and ``"ssor"`` (serial mode
 only): symmetric SOR,
 M = (D/w + L) (D/w)^-1 (D/w + U), applied with Eisenstat's trick (Eisenstat 1981, SIAM J. Sci.
 Stat. Comput. 2:1). CG then runs on the split system A^ = (D/w + L)^-1 A (D/w + U)^-1 with the
@@ -32,15 +33,16 @@ then x), which on the PPE of a dam break needs about a third of Jacobi's iterati
 import taichi as ti
 
 RZ, RR, BB, PQ, ALPHA, BETA, RZNEW, TOL2 = range(8)
+REDUCE_BLOCK = 128      # rows per partial sum of the multigrid PCG's dot products
 
 
 @ti.data_oriented
 class PCG:
     def __init__(self, n_max, capacity, real, serial, tol, max_iter, check_every=4,
-                 preconditioner="jacobi", omega=1.6, cells=None):
+                 preconditioner="jacobi", omega=1.6, cells=None, mg_options=None):
         if preconditioner not in ("jacobi", "ssor", "mg"):
             raise ValueError(f"preconditioner {preconditioner!r}: expected 'jacobi', 'ssor' or 'mg'")
-        if preconditioner in ("ssor", "mg") and not serial:
+        if preconditioner == "ssor" and not serial:
             raise ValueError(f"the {preconditioner!r} preconditioner needs serial loops (CPU); "
                              "use 'jacobi' in parallel mode")
         if preconditioner == "mg" and cells is None:
@@ -78,8 +80,9 @@ class PCG:
         self.mg = None
         if self.has_mg:
             from .multigrid import CellMultigrid
-            # the caller gives each row its cell (mg.set_row_cell) as it numbers the rows
-            self.mg = CellMultigrid(cells[0], cells[1], n_max, real)
+            # the caller numbers the rows in the multigrid's colour order (mg.scan_rows, then agg)
+            self.mg = CellMultigrid(cells[0], cells[1], n_max, real, **(mg_options or {}))
+            self.part = ti.field(real, (n_max + REDUCE_BLOCK - 1) // REDUCE_BLOCK)
         self.s = ti.field(real, 8)
         self.iters = ti.field(ti.i32, ())
         self.done = ti.field(ti.i32, ())
@@ -336,59 +339,130 @@ class PCG:
                     self.p[i] = self.z[i] + self.s[BETA] * self.p[i]
         self._finish()
 
-    # ------------------------------------------------------------------ serial multigrid-preconditioned
+    # ------------------------------------------------------------------ multigrid-preconditioned
+    # One code for both modes: each piece is a sequence of loops, parallel where the kernel calls it
+    # at its top level, sequential inside the serial kernel's single task. The sums are taken by
+    # blocks of REDUCE_BLOCK rows in a fixed order, so the answer is the same bit for bit on any
+    # number of threads.
+    @ti.func
+    def _reduce(self, term: ti.template(), slot: ti.template()):
+        """s[slot] = the sum over the rows of term(i) (which may also update row i)."""
+        m = self.nrows[None]
+        for blk in range((m + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+            acc = 0.0
+            for i in range(blk * REDUCE_BLOCK, ti.min(m, (blk + 1) * REDUCE_BLOCK)):
+                acc += term(i)
+            self.part[blk] = acc
+        for _ in range(1):
+            tot = 0.0
+            for blk in range((self.nrows[None] + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
+                tot += self.part[blk]
+            self.s[slot] = tot
+
+    @ti.func
+    def _mg_residual(self, i):
+        self.r[i] = self.b[i] - self._apply(i, self.x)
+        self.p[i] = 0.0
+        return self.r[i] * self.r[i]
+
+    @ti.func
+    def _mg_bb(self, i):
+        return self.b[i] * self.b[i]
+
+    @ti.func
+    def _mg_rz(self, i):
+        return self.r[i] * self.z[i]
+
+    @ti.func
+    def _mg_pq(self, i):
+        self.q[i] = self._apply(i, self.p)
+        return self.p[i] * self.q[i]
+
+    @ti.func
+    def _mg_update(self, i):
+        a = self.s[ALPHA]
+        self.x[i] += a * self.p[i]
+        self.r[i] -= a * self.q[i]
+        return self.r[i] * self.r[i]
+
+    @ti.func
+    def _mg_init(self):
+        """The coarse levels of the loaded matrix, r = b - A x, and the test for convergence."""
+        self._start()
+        self.mg.setup(self, ti.static(self.serial))
+        self._reduce(self._mg_residual, RR)
+        self._reduce(self._mg_bb, BB)
+        for _ in range(1):
+            self._finish_init()
+            self.s[RZ] = 0.0
+        for i in range(self.nrows[None]):
+            if self.s[BB] == 0.0:
+                self.x[i] = 0.0
+
+    @ti.func
+    def _mg_iteration(self):
+        """One CG iteration from a residual that has not converged: z = M r (the cycle), the new
+        direction (beta = 0 on the first), then the step along it and the test for convergence."""
+        self.mg.apply(self, self.r, self.z, ti.static(self.serial))
+        self._reduce(self._mg_rz, RZNEW)
+        for _ in range(1):
+            bt = 0.0
+            if self.s[RZ] > 0.0:
+                bt = self.s[RZNEW] / self.s[RZ]
+            self.s[BETA] = bt
+            self.s[RZ] = self.s[RZNEW]
+        for i in range(self.nrows[None]):
+            self.p[i] = self.z[i] + self.s[BETA] * self.p[i]
+        self._reduce(self._mg_pq, PQ)
+        for _ in range(1):
+            a = 0.0
+            if self.s[PQ] > 0.0:
+                a = self.s[RZ] / self.s[PQ]
+            self.s[ALPHA] = a
+        self._reduce(self._mg_update, RR)
+        for _ in range(1):
+            self.iters[None] += 1
+            if self.s[RR] <= self.s[TOL2] or self.iters[None] >= self.max_iter or self.s[PQ] <= 0.0:
+                self.done[None] = 1
+
     @ti.kernel
     def _solve_mg(self):
         ti.loop_config(serialize=True)
         for _ in range(1):
-            m = self.nrows[None]
-            self._start()
-            self.mg.setup(self)
-            for i in range(m):
-                self.r[i] = self.b[i] - self._apply(i, self.x)
-                self.s[RR] += self.r[i] * self.r[i]
-                self.s[BB] += self.b[i] * self.b[i]
-            self._finish_init()
-            if self.s[BB] == 0.0:
-                for i in range(m):
-                    self.x[i] = 0.0
-            first = 1
+            self._mg_init()
             while self.done[None] == 0:
-                if first == 0:
-                    self.s[PQ] = 0.0
-                    for i in range(m):
-                        self._q_row(i)
-                    a = self._alpha()
-                    for i in range(m):
-                        self.x[i] += a * self.p[i]
-                        self.r[i] -= a * self.q[i]
-                        self.s[RR] += self.r[i] * self.r[i]
-                if self.s[RR] > self.s[TOL2]:       # z = M r: the cycle, written once in the kernel
-                    self.mg.apply(self, self.r, self.z)
-                    for i in range(m):
-                        self.s[RZNEW] += self.r[i] * self.z[i]
-                bt = 0.0
-                if first == 1:
-                    self.s[RZ] = self.s[RZNEW]
-                    first = 0
-                else:
-                    bt = self._beta()
-                for i in range(m):
-                    self.p[i] = self.z[i] + bt * self.p[i]
+                self._mg_iteration()
             self._finish()
+
+    @ti.kernel
+    def _mg_init_parallel(self):
+        self._mg_init()
+
+    @ti.kernel
+    def _mg_iterate_parallel(self):
+        self._mg_iteration()
+
+    @ti.kernel
+    def _finish_parallel(self):
+        self._finish()
 
     @ti.kernel
     def _apply_mg(self):
         """z = M r alone (tests): the multigrid preconditioner of the loaded matrix."""
         ti.loop_config(serialize=True)
         for _ in range(1):
-            self.mg.setup(self)
-            self.mg.apply(self, self.r, self.z)
+            self.mg.setup(self, True)
+            self.mg.apply(self, self.r, self.z, True)
 
     def solve(self):
         """Solve A x = b from the current x (warm start). Returns (iterations, residual, converged)."""
-        if self.has_mg:
+        if self.has_mg and self.serial:
             self._solve_mg()
+        elif self.has_mg:
+            self._mg_init_parallel()
+            while self.done[None] == 0:
+                self._mg_iterate_parallel()
+            self._finish_parallel()
         elif self.ssor:
             self._solve_ssor()
         elif self.serial:

@@ -68,7 +68,11 @@ class MPSSolver:
         # serial loops on the CPU below SERIAL_LIMIT particles: there each parallel task costs more in
         # thread-pool wake-ups than its arithmetic (measured: docs/performance.md). The PCG runs serially on
         # every CPU (SSOR sweeps are sequential and beat parallel Jacobi), in parallel elsewhere.
+        if serial is None and case.solver.loops != "auto":
+            serial = case.solver.loops == "serial"
         self.serial = (on_cpu and N < SERIAL_LIMIT) if serial is None else bool(serial)
+        # the PCG in one serial kernel on every CPU: its parallel mode (one task per loop, per colour of
+        # a multigrid sweep) costs more in task launches than a second core gives (docs/performance.md)
         self.serial_cg = on_cpu if serial is None else bool(serial)
         self.const = Constants.of(case)
         self._check_case()
@@ -153,8 +157,8 @@ class MPSSolver:
         pre = case.solver.preconditioner
         if pre == "auto":
             pre = "ssor" if self.serial_cg else "jacobi"
-        if pre in ("ssor", "mg") and not self.serial_cg:
-            raise CaseError(f"solver.preconditioner = {pre!r}: expected 'jacobi' or 'auto' on this backend, "
+        if pre == "ssor" and not self.serial_cg:
+            raise CaseError(f"solver.preconditioner = {pre!r}: expected 'jacobi', 'mg' or 'auto' on this backend, "
                             "since its sweeps are sequential and run on the CPU only")
         n_rows_max = int((self.parts.kind != DUMMY).sum())    # dummies never get a PPE row
         self.pcg = PCG(n_rows_max, cap, real, self.serial_cg, case.solver.cg_tol, case.solver.cg_max_iter,
@@ -434,28 +438,10 @@ class MPSSolver:
                             if self.nsum(i, self.const.re_pass, 0, self._pair_bulk) == 0:
                                 unk = 0
             self.row_of[i] = unk
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            m = 0
-            seg = 0
-            for k in range(self.n):
-                i = self.order[k]
-                if self.row_of[i] > 0:
-                    self.row_of[i] = m
-                    self.part_of[m] = i
-                    if ti.static(self.pcg.has_mg):
-                        # the row's aggregate: its cell at the present position, so a row's entries
-                        # (neighbours within re_lap, less than a cell) lie in adjacent cells
-                        self.pcg.mg.set_row_cell(m, self.grid.cell_coord(self.x[i]))
-                    # the row's segment of the matrix arrays: room for every listed neighbour
-                    self.pcg.beg[m] = seg
-                    seg += self.row_room[i]
-                    self.pcg.uend[m] = seg
-                    m += 1
-                else:
-                    self.row_of[i] = -1
-            self.pcg.nrows[None] = m
-            self.stats[S_NROWS] = m
+        if ti.static(self.pcg.has_mg):
+            self._number_rows_by_cell()
+        else:
+            self._number_rows_in_order()
         rho, g = self.const.rho, self.const.gamma
         ti.loop_config(serialize=self.serial)
         for r in range(self.pcg.nrows[None]):
@@ -521,6 +507,71 @@ class MPSSolver:
                 self.pcg.diag[r] = 1.0
                 self.pcg.b[r] = 0.0
             self.pcg.x[r] = ti.max(self.p[i], 0.0) if ti.static(self.const.zero_negative) else self.p[i]
+
+    @ti.func
+    def _number_rows_in_order(self):
+        """Rows in the order of ``order`` (by height, then x: what SSOR needs), one sequential pass."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            m = 0
+            seg = 0
+            for k in range(self.n):
+                i = self.order[k]
+                if self.row_of[i] > 0:
+                    self.row_of[i] = m
+                    self.part_of[m] = i
+                    # the row's segment of the matrix arrays: room for every listed neighbour
+                    self.pcg.beg[m] = seg
+                    seg += self.row_room[i]
+                    self.pcg.uend[m] = seg
+                    m += 1
+                else:
+                    self.row_of[i] = -1
+            self.pcg.nrows[None] = m
+            self.stats[S_NROWS] = m
+
+    @ti.func
+    def _number_rows_by_cell(self):
+        """Rows in the multigrid's colour order: by the colour of the particle's neighbour-grid cell
+        (at the list's build), then the cell, then the grid's order within it. Parallel over cells,
+        with prefix sums for where each cell's rows and matrix entries start. A row's entries lie in
+        adjacent cells: neighbours within re_lap now were within re_lap + skin, one cell, at the build."""
+        mg, grid = self.pcg.mg, self.grid
+        ti.loop_config(serialize=self.serial)
+        for c in range(grid.n_cells):
+            cnt = 0
+            room = 0
+            for s in range(grid.cell_start[c], grid.cell_start[c + 1]):
+                i = grid.sorted[s]
+                if self.row_of[i] > 0:
+                    cnt += 1
+                    room += self.row_room[i]
+            mg.cnt[c] = cnt
+            mg.room[c] = room
+        mg.scan_rows()
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            self.row_of[i] = -2 if self.row_of[i] > 0 else -1
+        ti.loop_config(serialize=self.serial)
+        for k in range(mg.cbeg[0, mg.NC]):
+            c = mg.act[k]
+            m = mg.rbeg[c]
+            seg = mg.sbeg[c]
+            v = mg._coords(1, c)
+            for s in range(grid.cell_start[c], grid.cell_start[c + 1]):
+                i = grid.sorted[s]
+                if self.row_of[i] == -2:
+                    self.row_of[i] = m
+                    self.part_of[m] = i
+                    mg.agg[m] = c
+                    mg.agg_v[m] = v
+                    self.pcg.beg[m] = seg
+                    seg += self.row_room[i]
+                    self.pcg.uend[m] = seg
+                    m += 1
+        for _ in range(1):
+            self.pcg.nrows[None] = mg.total_rows[None]
+            self.stats[S_NROWS] = mg.total_rows[None]
 
     @ti.kernel
     def _mark_tension(self) -> ti.i32:
