@@ -277,7 +277,7 @@ def test_multigrid_pcg_equals_dense_solve_and_its_iterations_stay_flat():
     residual tolerance of 1e-10, this operator's condition number being about 1e3). From 32 x 32
     to 128 x 128 (16 times the rows) its iteration count may grow by at most 1.5 times, where
     SSOR's (lexicographic order, omega 1.6) grows by more than 2.5 times: the grid-independence
-    that is the preconditioner's point (measured 20 -> 26 and 40 -> 128)."""
+    that is the preconditioner's point (measured 21 -> 32 in the multicolour order, and 40 -> 128)."""
     rng = np.random.default_rng(3)
     solver = mg_solver(128)
     A, perm = load_lattice(solver, 40, b := rng.standard_normal(1600))

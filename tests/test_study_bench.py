@@ -81,6 +81,19 @@ def test_suite_table_and_thread_speedup():
     assert "warm compile cache: 2.50 s" in t and "1.40x" in t
 
 
+def test_suite_configurations_run_the_multigrid_beside_jacobi_on_a_gpu():
+    from taichi_mps.apps.bench import configurations
+    assert configurations("cpu") == [(1, "f64", None), (2, "f64", None), (1, "f32", None), (2, "f32", None)]
+    gpu = configurations("cuda")
+    assert sorted((p, pre) for _, p, pre in gpu) == [("f32", "jacobi"), ("f32", "mg"), ("f64", "jacobi"),
+                                                     ("f64", "mg")]
+    assert all(t is None for t, _, _ in gpu)
+    runs = [dict(name="a", precision="f64", threads=1, preconditioner="mg", median_ms_per_step=10.0),
+            dict(name="a", precision="f64", threads=1, preconditioner="ssor", median_ms_per_step=99.0),
+            dict(name="a", precision="f64", threads=2, preconditioner="mg", median_ms_per_step=5.0)]
+    assert speedups(runs) == {"a f64": pytest.approx(2.0)}      # the same preconditioner's 1-thread run
+
+
 def test_bench_command_line_refusals(capsys):
     assert main(["bench", "--suite", str(CASES / "hydrostatic_2d.toml")]) == 2
     assert "takes no case file" in capsys.readouterr().err

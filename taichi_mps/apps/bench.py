@@ -102,9 +102,11 @@ def _child(case_path, sets, warmup, steps, threads, arch, json_path, env=None):
 
 
 def configurations(arch):
-    """(threads, precision) pairs: 1 and 2 threads on the CPU; the device's own on a GPU."""
-    threads = (1, 2) if arch == "cpu" else (None,)
-    return [(t, p) for p in ("f64", "f32") for t in threads]
+    """(threads, precision, preconditioner) triples: 1 and 2 threads on the CPU with its default
+    preconditioner; on a GPU the device's own threads, with Jacobi and with the multigrid."""
+    if arch == "cpu":
+        return [(t, p, None) for p in ("f64", "f32") for t in (1, 2)]
+    return [(None, p, pre) for p in ("f64", "f32") for pre in ("jacobi", "mg")]
 
 
 def run_suite(cases_dir, arch="cpu", out_json=None, only=None, log=print):
@@ -120,11 +122,11 @@ def run_suite(cases_dir, arch="cpu", out_json=None, only=None, log=print):
                 continue
             path = cases_dir / fname
             base = load_case(path, parse_overrides(sets))
-            for threads, prec in configurations(arch):
-                extra = [f"solver.precision={prec}"]
+            for threads, prec, pre in configurations(arch):
+                extra = [f"solver.precision={prec}"] + ([f'solver.preconditioner="{pre}"'] if pre else [])
                 if prec == "f32" and base.solver.cg_tol < F32_MIN_TOL:
                     extra.append(f"solver.cg_tol={F32_MIN_TOL:g}")
-                log(f"bench {name} {prec} threads={threads or 'default'} ...")
+                log(f"bench {name} {prec} {pre or 'default'} threads={threads or 'default'} ...")
                 r = _child(path, sets + extra, warmup, steps, threads, arch, tmp / "r.json")
                 r.update(name=name, overrides=sets + extra)
                 results["runs"].append(r)
@@ -161,7 +163,8 @@ def speedups(runs):
     out = {}
     for r in runs:
         if r["threads"] == 2:
-            one = [q for q in runs if q["name"] == r["name"] and q["precision"] == r["precision"] and q["threads"] == 1]
+            one = [q for q in runs if q["name"] == r["name"] and q["precision"] == r["precision"] and q["threads"] == 1
+                   and q.get("preconditioner") == r.get("preconditioner")]
             if one:
                 out[f"{r['name']} {r['precision']}"] = one[0]["median_ms_per_step"] / r["median_ms_per_step"]
     return out
@@ -176,7 +179,8 @@ def suite_table(results):
     lines = [head, "|" + "---|" * (9 + len(stages))]
     for r in results["runs"]:
         st = " | ".join(f"{r['stage_ms'].get(k, 0.0):.2f}" for k in stages)
-        lines.append(f"| {r['name']} | {r['n_total']} | {r['precision']} (tol {r['cg_tol']:g}) | "
+        pre = f", {r['preconditioner']}" if r.get("preconditioner") else ""
+        lines.append(f"| {r['name']} | {r['n_total']} | {r['precision']} (tol {r['cg_tol']:g}{pre}) | "
                      f"{r['threads'] or '-'} | {r['median_ms_per_step']:.2f} | {r['us_per_particle_step']:.3f} | "
                      f"{r['cg_iters_per_step']:.1f} | {st} | {r['peak_rss_mb']:.0f} | {r['compile_s']:.1f} |")
     lines.append("")

@@ -5,7 +5,7 @@
 1. bin particles and build the neighbour list (with a skin, valid at r and r*);
 2. predictor u* = u + dt (nu lap u + g), r* = r + dt u*; the dam follows its prescribed motion;
 3. number density n*, divergence of u*, F vector and free-surface flags at r*;
-4. assemble and solve the mixed-source PPE (eq. 7) by Jacobi-PCG;
+4. assemble and solve the mixed-source PPE (eq. 7) by PCG (SSOR, multigrid or Jacobi);
 5. corrector u = u* - dt/rho grad P, r = r* + dt (u - u*); collisions; escapes; measures.
 
 Stages a scene does not need (dam motion, probes, discharge) are compiled out with
