@@ -17,14 +17,22 @@ def test_neighbours_equal_brute_force(dim):
     kind = rng.integers(0, 3, n).astype(np.int32)
     active = (rng.random(n) > 0.1).astype(np.int32)
     cutoff = 0.012
-    g = NeighbourGrid(dim, n, [0.0] * dim, [0.1] * dim, cutoff, 256, ti.f64, serial=True)
     xf = ti.Vector.field(dim, ti.f64, n)
     kf = ti.field(ti.i32, n)
     af = ti.field(ti.i32, n)
     xf.from_numpy(x)
     kf.from_numpy(kind)
     af.from_numpy(active)
-    g.build(xf, af, kf)
+    grids = []
+    for serial in (True, False):
+        g = NeighbourGrid(dim, n, [0.0] * dim, [0.1] * dim, cutoff, 256, ti.f64, serial=serial)
+        g.build(xf, af, kf)
+        grids.append(g)
+    # the parallel build (blocked prefix sum over 81 / 729 cells, atomic scatter, each cell then
+    # sorted by index) gives the serial counting sort's arrays exactly
+    for f in ("cell_start", "sorted", "count", "nbr"):
+        assert np.array_equal(getattr(grids[0], f).to_numpy(), getattr(grids[1], f).to_numpy()), f
+    g = grids[1]
     assert g.overflow[None] == 0
     cnt = g.count.to_numpy()
     nbr = g.nbr.to_numpy()

@@ -1,4 +1,8 @@
-"""Uniform-grid binning by a stable counting sort, and the per-step neighbour list (docs/model.md, The equations, step 1)."""
+"""Uniform-grid binning by a stable counting sort, and the per-step neighbour list (docs/model.md, The equations, step 1).
+
+With serial loops the sort is one sequential pass. With parallel loops (GPUs, large scenes) it has
+no serial loop over particles: a blocked prefix sum over the cells, a scatter by atomic slots, and
+each cell's few particles then sorted by index, which gives the serial pass's order exactly."""
 
 import math
 
@@ -6,6 +10,8 @@ import numpy as np
 import taichi as ti
 
 from taichi_mps.core.kinds import DUMMY
+
+SCAN_BLOCK = 256        # cells per block of the parallel prefix sum
 
 
 @ti.data_oriented
@@ -33,6 +39,7 @@ class NeighbourGrid:
         self.cell_count = ti.field(ti.i32, self.n_cells)
         self.cell_start = ti.field(ti.i32, self.n_cells + 1)
         self.cell_fill = ti.field(ti.i32, self.n_cells)
+        self.block_sum = ti.field(ti.i32, (self.n_cells + SCAN_BLOCK - 1) // SCAN_BLOCK)
         self.cell_of = ti.field(ti.i32, n_particles)
         self.sorted = ti.field(ti.i32, n_particles)
         self.nbr = ti.field(ti.i32, (n_particles, self.capacity))
@@ -56,6 +63,29 @@ class NeighbourGrid:
             idx = idx * self.dims_v[a] + c[a]
         return idx
 
+    @ti.func
+    def _scan_cells(self):
+        """cell_start = the exclusive prefix sum of cell_count, by blocks of SCAN_BLOCK cells (the
+        blocks in parallel, their totals in one task)."""
+        nb = ti.static((self.n_cells + SCAN_BLOCK - 1) // SCAN_BLOCK)
+        for b in range(nb):
+            acc = 0
+            for c in range(b * SCAN_BLOCK, ti.min(self.n_cells, (b + 1) * SCAN_BLOCK)):
+                acc += self.cell_count[c]
+            self.block_sum[b] = acc
+        for _ in range(1):
+            run = 0
+            for b in range(nb):
+                t = self.block_sum[b]
+                self.block_sum[b] = run
+                run += t
+            self.cell_start[self.n_cells] = run
+        for b in range(nb):
+            run = self.block_sum[b]
+            for c in range(b * SCAN_BLOCK, ti.min(self.n_cells, (b + 1) * SCAN_BLOCK)):
+                self.cell_start[c] = run
+                run += self.cell_count[c]
+
     @ti.kernel
     def build(self, x: ti.template(), active: ti.template(), kind: ti.template()):
         for c in range(self.n_cells):
@@ -73,19 +103,37 @@ class NeighbourGrid:
                 c = self.cell_index(self.cell_coord(x[i]))
                 self.cell_of[i] = c
                 ti.atomic_add(self.cell_count[c], 1)
-        # exclusive prefix sum and stable scatter: serial, so the order is the index order
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            acc = 0
-            for c in range(self.n_cells):
-                self.cell_start[c] = acc
-                acc += self.cell_count[c]
-            self.cell_start[self.n_cells] = acc
+        if ti.static(self.serial):
+            # exclusive prefix sum and stable scatter: serial, so the order is the index order
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                acc = 0
+                for c in range(self.n_cells):
+                    self.cell_start[c] = acc
+                    acc += self.cell_count[c]
+                self.cell_start[self.n_cells] = acc
+                for i in range(self.n):
+                    c = self.cell_of[i]
+                    if c >= 0:
+                        self.sorted[self.cell_start[c] + self.cell_fill[c]] = i
+                        self.cell_fill[c] += 1
+        else:
+            self._scan_cells()
+            # scatter in any order, then each cell's particles sorted by index: the serial order
             for i in range(self.n):
                 c = self.cell_of[i]
                 if c >= 0:
-                    self.sorted[self.cell_start[c] + self.cell_fill[c]] = i
-                    self.cell_fill[c] += 1
+                    k = ti.atomic_add(self.cell_fill[c], 1)
+                    self.sorted[self.cell_start[c] + k] = i
+            for c in range(self.n_cells):
+                lo, hi = self.cell_start[c], self.cell_start[c + 1]
+                for a in range(lo + 1, hi):
+                    v = self.sorted[a]
+                    b = a - 1
+                    while b >= lo and self.sorted[b] > v:
+                        self.sorted[b + 1] = self.sorted[b]
+                        b -= 1
+                    self.sorted[b + 1] = v
         rc2 = self.cutoff * self.cutoff
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
