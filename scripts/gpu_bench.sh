@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # On a machine with an NVIDIA GPU and no network: install the wheels that scripts/gpu_wheels.sh
 # put in .whl/ (into /tmp/site, nothing system-wide), then run the benchmark suite on CUDA.
-# The suite (2D l0 = 0.002 and 0.001, 3D l0 = 0.004; f64 and f32; Jacobi and the multigrid; each in its own process)
+# The suite (2D l0 = 0.002, 0.001 and 0.0005, 3D l0 = 0.004; f64 and f32; Jacobi and the multigrid; each in its own process)
 # prints its table and writes JSON and Markdown to ${OUT:-renders/bench}/suite_cuda.{json,md}.
 #   scripts/gpu_bench.sh [ARCH]                 (default cuda)
 set -euo pipefail

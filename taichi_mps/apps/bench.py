@@ -17,6 +17,7 @@ from taichi_mps.apps.jobs import python_command, run_captured
 SUITE = [
     ("gradual_2d_l0.002", "gradual_dam_2d.toml", [], 100, 400),
     ("gradual_2d_l0.001", "gradual_dam_2d.toml", ["domain.l0=0.001"], 50, 200),
+    ("gradual_2d_l0.0005", "gradual_dam_2d.toml", ["domain.l0=0.0005"], 20, 60),
     # the 3D case file's own settings are the quick-look ones (f32, tol 1e-4): here f64 at the 2D default tol
     ("gradual_3d_l0.004", "gradual_dam_3d.toml", [f"solver.cg_tol={Solver().cg_tol:g}"], 5, 20),
 ]

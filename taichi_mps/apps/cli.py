@@ -50,7 +50,7 @@ def build_parser():
     b = sub.add_parser("bench", help="time steps without output (or the benchmark suite: --suite)")
     b.add_argument("case", nargs="?", default=None, help="case file (not with --suite)")
     b.add_argument("--suite", action="store_true",
-                   help="run the benchmark suite (2D l0 = 0.002 and 0.001, 3D), each configuration in its own process")
+                   help="run the benchmark suite (2D l0 = 0.002, 0.001 and 0.0005, 3D), each configuration in its own process")
     b.add_argument("--cases", default="cases", help="with --suite: the directory of the case files (default cases)")
     b.add_argument("--only", action="append", default=None, metavar="NAME", help="with --suite: only this entry")
     b.add_argument("--steps", type=_positive(int), default=1100, help="last measured step (default 1100)")
