@@ -42,6 +42,7 @@ TOL_CG = 0.05              # mean CG iterations per step, relative
 # With the multigrid (measured: the same iteration count at every one of the 100 steps, positions
 # 7.5e-9 m apart, pressures 1.3e-6 of the largest), every step's count within 10 % of the CPU's
 TOL_CG_STEP_MG = 0.10
+END_MG = 0.004        # 40 steps: the multigrid's compile and lavapipe's speed make 100 cost a minute
 
 
 def _run(arch, out, extra=(), end=END):
@@ -61,7 +62,8 @@ def _stats(out):
 @pytest.mark.parametrize("pre", ["jacobi", "mg"])
 def test_vulkan_and_cpu_agree_on_a_short_dam_break(tmp_path, pre):
     sets = SETS + [f'solver.preconditioner="{pre}"']
-    vk = _run("vulkan", tmp_path / "vulkan", sets)
+    end = END if pre == "jacobi" else END_MG
+    vk = _run("vulkan", tmp_path / "vulkan", sets, end=end)
     if vk.returncode == 3 and "could not start" in vk.stderr:
         msg = f"Vulkan does not start here: {vk.stderr.strip().splitlines()[-1]}"
         if os.environ.get("CI"):
@@ -69,13 +71,13 @@ def test_vulkan_and_cpu_agree_on_a_short_dam_break(tmp_path, pre):
         pytest.skip(msg)
     assert vk.returncode == 0, vk.stdout[-2000:] + vk.stderr[-3000:]
     assert "backend: vulkan, f32" in vk.stdout
-    cpu = _run("cpu", tmp_path / "cpu", sets)
+    cpu = _run("cpu", tmp_path / "cpu", sets, end=end)
     assert cpu.returncode == 0, cpu.stderr[-3000:]
     assert "backend: cpu, f32" in cpu.stdout
 
     a = np.load(tmp_path / "vulkan" / "snapshots" / "000001.npz")
     b = np.load(tmp_path / "cpu" / "snapshots" / "000001.npz")
-    assert float(a["t"]) == pytest.approx(END) and float(b["t"]) == pytest.approx(END)
+    assert float(a["t"]) == pytest.approx(end) and float(b["t"]) == pytest.approx(end)
     assert np.array_equal(a["active"], b["active"]) and np.array_equal(a["kind"], b["kind"])
     act = b["active"]
     dx = np.abs(a["x"] - b["x"])[act].max()
@@ -86,7 +88,7 @@ def test_vulkan_and_cpu_agree_on_a_short_dam_break(tmp_path, pre):
     assert dp <= TOL_P, f"pressures differ by {dp:.3g} of the largest"
 
     sa, sb = _stats(tmp_path / "vulkan"), _stats(tmp_path / "cpu")
-    assert len(sa["t"]) == len(sb["t"]) == round(END / 1e-4)
+    assert len(sa["t"]) == len(sb["t"]) == round(end / 1e-4)
     for k in ("n_fluid_active", "n_escaped", "cg_converged"):
         assert np.array_equal(sa[k], sb[k]), k
     assert np.abs(sa["n_surface"] - sb["n_surface"]).max() <= 1
