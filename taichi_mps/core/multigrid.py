@@ -80,11 +80,6 @@ def cycle_schedule(n_levels, cycle="W", w_levels=2, start=0, stop=None):
     return ops
 
 
-def stencil_index(o):
-    """Index of offset o (each component in -1, 0, 1) in the 3^D stencil: sum (o_k + 1) 3^k."""
-    return sum((v + 1) * 3 ** k for k, v in enumerate(o))
-
-
 def colour_order(dims):
     """The cells of a grid (flat index in C order, as the neighbour grid numbers them) sorted by
     colour sum_a (v_a mod 2) 2^a, then by index; and where each colour starts in that order."""
@@ -224,14 +219,6 @@ class CellMultigrid:
         self.scan_rows()
 
     # ------------------------------------------------------------------ cell arithmetic
-    @ti.func
-    def _offset(self, s):
-        """Offset of stencil entry s: component q is (s // 3^q) % 3 - 1."""
-        v = ti.Vector([0] * self.dim, dt=ti.i32)
-        for q in ti.static(range(self.dim)):
-            v[q] = (s // 3 ** q) % 3 - 1
-        return v
-
     @ti.func
     def _coords(self, lev, c):
         """Cell coordinates of flat index c (within level lev >= 1); the neighbour grid's order."""

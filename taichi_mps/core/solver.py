@@ -509,6 +509,16 @@ class MPSSolver:
             self.pcg.x[r] = ti.max(self.p[i], 0.0) if ti.static(self.const.zero_negative) else self.p[i]
 
     @ti.func
+    def _take_row(self, i, m, seg):
+        """Particle i is row m; its segment of the matrix arrays starts at seg, with room for every
+        listed neighbour. Returns where the next row's segment starts."""
+        self.row_of[i] = m
+        self.part_of[m] = i
+        self.pcg.beg[m] = seg
+        self.pcg.uend[m] = seg + self.row_room[i]
+        return seg + self.row_room[i]
+
+    @ti.func
     def _number_rows_in_order(self):
         """Rows in the order of ``order`` (by height, then x: what SSOR needs), one sequential pass."""
         ti.loop_config(serialize=True)
@@ -518,12 +528,7 @@ class MPSSolver:
             for k in range(self.n):
                 i = self.order[k]
                 if self.row_of[i] > 0:
-                    self.row_of[i] = m
-                    self.part_of[m] = i
-                    # the row's segment of the matrix arrays: room for every listed neighbour
-                    self.pcg.beg[m] = seg
-                    seg += self.row_room[i]
-                    self.pcg.uend[m] = seg
+                    seg = self._take_row(i, m, seg)
                     m += 1
                 else:
                     self.row_of[i] = -1
@@ -561,13 +566,9 @@ class MPSSolver:
             for s in range(grid.cell_start[c], grid.cell_start[c + 1]):
                 i = grid.sorted[s]
                 if self.row_of[i] == -2:
-                    self.row_of[i] = m
-                    self.part_of[m] = i
+                    seg = self._take_row(i, m, seg)
                     mg.agg[m] = c
                     mg.agg_v[m] = v
-                    self.pcg.beg[m] = seg
-                    seg += self.row_room[i]
-                    self.pcg.uend[m] = seg
                     m += 1
         for _ in range(1):
             self.pcg.nrows[None] = mg.total_rows[None]
