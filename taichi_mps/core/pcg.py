@@ -415,10 +415,7 @@ class PCG:
             self.p[i] = self.z[i] + self.s[BETA] * self.p[i]
         self._reduce(self._mg_pq, PQ)
         for _ in range(1):
-            a = 0.0
-            if self.s[PQ] > 0.0:
-                a = self.s[RZ] / self.s[PQ]
-            self.s[ALPHA] = a
+            self._alpha()
         self._reduce(self._mg_update, RR)
         for _ in range(1):
             self.iters[None] += 1

@@ -438,6 +438,8 @@ class MPSSolver:
                             if self.nsum(i, self.const.re_pass, 0, self._pair_bulk) == 0:
                                 unk = 0
             self.row_of[i] = unk
+            if ti.static(self.pcg.has_mg):
+                self.row_of[i] = -2 if unk else -1      # -2: an unknown not yet numbered
         if ti.static(self.pcg.has_mg):
             self._number_rows_by_cell()
         else:
@@ -548,15 +550,12 @@ class MPSSolver:
             room = 0
             for s in range(grid.cell_start[c], grid.cell_start[c + 1]):
                 i = grid.sorted[s]
-                if self.row_of[i] > 0:
+                if self.row_of[i] == -2:
                     cnt += 1
                     room += self.row_room[i]
             mg.cnt[c] = cnt
             mg.room[c] = room
         mg.scan_rows()
-        ti.loop_config(serialize=self.serial)
-        for i in range(self.n):
-            self.row_of[i] = -2 if self.row_of[i] > 0 else -1
         ti.loop_config(serialize=self.serial)
         for k in range(mg.cbeg[0, mg.NC]):
             c = mg.act[k]
