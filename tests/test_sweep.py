@@ -110,6 +110,34 @@ def test_rerun_resumes_a_checkpointed_unfinished_run(local_sweep, tmp_path):
     assert _read(out_local / "dam.T=0.2")["probes.csv"] == _read(d)["probes.csv"]
 
 
+def test_a_checkpointed_run_of_another_case_is_kept_not_overwritten(tmp_path):
+    """A run directory whose checkpoint is of another case (here dam.T = 0.4 where the sweep asks for
+    0.2) is reported and left as it was, byte for byte: it is neither resumed nor restarted. A
+    case.toml written before a setting existed (the line removed) still matches at its default."""
+    from taichi_mps.apps.sweep import case_difference
+    from taichi_mps.case import case_to_toml
+    from helpers import case_file
+    d = tmp_path / "dam.T=0.2"
+    d.mkdir()
+    other = case_file("gradual_dam_2d", **{"domain.l0": 0.01, "dam.T": 0.4})
+    (d / "case.toml").write_text(case_to_toml(other))
+    (d / "checkpoint.npz").write_bytes(b"a checkpoint")
+    files = lambda: {f.name: f.read_bytes() for f in d.iterdir()}   # noqa: E731
+    before = files()
+    res = sweep(GRADUAL, parse_params(["dam.T=0.2"]), tmp_path, no_frames=True, fixed=["domain.l0=0.01"],
+                log=lambda *a: None)
+    assert res[0]["status"] == "failed"
+    assert "holds a checkpoint of another case" in res[0]["error"] and "T = 0.4" in res[0]["error"]
+    assert files() == before
+    same = case_file("gradual_dam_2d", **{"domain.l0": 0.01, "dam.T": 0.2})
+    text = "\n".join(ln for ln in case_to_toml(same).splitlines() if not ln.startswith("loops ="))
+    assert "loops" not in text and same.solver.loops == "auto"
+    (d / "case.toml").write_text(text)
+    spec = dict(case=str(GRADUAL), sets=["domain.l0=0.01", "dam.T=0.2"])
+    assert case_difference(d, spec) is None
+    assert "l0" in case_difference(d, dict(spec, sets=["domain.l0=0.02", "dam.T=0.2"]))
+
+
 def test_ensemble_runs_jittered_members_and_tabulates_arrival_and_first_peak(tmp_path):
     """Two members of the coarse gradual break (l0 = 0.01), each ending 0.02 s after the water reaches P1
     (time.stop_after_arrival): one ensemble.csv row per member with its arrival and first peak (as

@@ -63,15 +63,30 @@ def is_finished(run_dir):
         return False
 
 
-def _same_case(run_dir, spec):
-    """The checkpointed run is of the case this sweep member asks for."""
+def case_difference(run_dir, spec):
+    """None if the run directory's case.toml is the case this sweep member asks for, else a line
+    naming the first setting that differs. The two are compared as loaded cases, so a case.toml
+    written before a setting existed matches when that setting is at its default."""
     from taichi_mps.case import case_to_toml
     from taichi_mps.case import parse_overrides
     try:
-        return (Path(run_dir) / "case.toml").read_text() == case_to_toml(
-            load_case(spec["case"], parse_overrides(spec["sets"])))
-    except (OSError, CaseError):
-        return False
+        want = load_case(spec["case"], parse_overrides(spec["sets"]))
+    except (OSError, CaseError) as e:
+        return f"the requested case does not load ({e})"
+    try:
+        have = load_case(Path(run_dir) / "case.toml")
+    except (OSError, CaseError) as e:
+        return f"its case.toml does not load ({e})"
+    if have == want:
+        return None
+    a, b = case_to_toml(have).splitlines(), case_to_toml(want).splitlines()
+    table = ""
+    for x, y in zip(a, b):
+        if x.startswith("["):
+            table = x
+        if x != y:
+            return f"{table} {x.strip()!r} there, {y.strip()!r} asked for"
+    return "the water blocks or probes differ"
 
 
 def run_one(spec):
@@ -84,7 +99,14 @@ def run_one(spec):
         common += ["--end-time", str(spec["end_time"])]
     if spec.get("checkpoint_every"):
         common += ["--checkpoint-every", str(spec["checkpoint_every"])]
-    if (run_dir / "checkpoint.npz").is_file() and _same_case(run_dir, spec):
+    if (run_dir / "checkpoint.npz").is_file():
+        diff = case_difference(run_dir, spec)
+        if diff is not None:
+            # never overwrite a checkpointed run of another case: the user moves it or picks another --out
+            return dict(name=spec["name"], values=spec["values"], dir=str(run_dir), returncode=2, wall_time_s=0.0,
+                        status="failed", log=str(log_path),
+                        error=f"error: {run_dir} holds a checkpoint of another case ({diff}); it is kept: move "
+                              f"it away or choose another --out to start this run afresh")
         cmd = python_command("resume", run_dir, *common, python=py)    # continue an unfinished run
     else:
         cmd = python_command("run", spec["case"], "--out", run_dir, *common, python=py)
