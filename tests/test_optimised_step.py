@@ -67,6 +67,34 @@ def test_multigrid_step_is_the_same_in_parallel_and_serial_loops():
         assert (np.abs(cells[js] - cells[r]) <= 1).all()
 
 
+def test_rows_in_order_are_numbered_the_same_by_the_parallel_prefix_sum():
+    """The rows of SSOR and Jacobi follow ``order``: with parallel loops the numbering comes from a
+    prefix sum over blocks of it, and must give the sequential pass's rows and matrix segments
+    exactly. A shuffled order (blocks of 256 cut through the unknowns anywhere) on the first step of
+    the gradual dam break at l0 = 0.004 (more than 256 x 10 particles)."""
+    got = []
+    perm = None
+    for serial in (True, False):
+        case = case_file("gradual_dam_2d", **{"domain.l0": 0.004, "solver.preconditioner": "jacobi"})
+        s = MPSSolver(case, serial=serial)
+        assert s.serial == serial and s.n > 2560
+        if perm is None:
+            perm = np.random.default_rng(3).permutation(s.n).astype(np.int32)
+        s.order.from_numpy(perm)
+        s.neighbours(s.dt)
+        s.predictor(s.dt, s.dt)
+        s.density_surface()
+        s.assemble(s.dt)
+        m = s.pcg.nrows[None]
+        got.append([m] + [f.to_numpy()[:k] for f, k in ((s.row_of, s.n), (s.part_of, m), (s.pcg.beg, m),
+                                                          (s.pcg.uend, m), (s.pcg.nlo, m), (s.pcg.ubeg, m))])
+    a, b = got
+    assert a[0] == b[0] > 1000
+    for u, v in zip(a[1:], b[1:]):
+        assert np.array_equal(u, v)
+    assert (a[1] >= -1).all() and np.array_equal(np.sort(a[1][a[1] >= 0]), np.arange(a[0]))
+
+
 def test_probes_equal_brute_force_sum():
     s = _run("auto", steps=20)
     snap = s.snapshot()

@@ -21,7 +21,7 @@ import taichi as ti
 from taichi_mps.case import F32_MIN_TOL, Case, CaseError
 from taichi_mps.core.dam import DamMotion
 from taichi_mps.core.geometry import Particles, build_particles, hydrostatic_pressure
-from taichi_mps.core.grid import NeighbourGrid, default_capacity
+from taichi_mps.core.grid import SCAN_BLOCK, NeighbourGrid, default_capacity
 from taichi_mps.core.kinds import DUMMY, FLUID, WALL
 from taichi_mps.core.constants import VISCOUS_SAFETY, Constants
 from taichi_mps.core.operators import w_ti
@@ -171,6 +171,8 @@ class MPSSolver:
         # the order the PPE rows are numbered in: by height, then x (re-sorted every reorder_every steps)
         self.order = ti.field(ti.i32, N)
         self.order.from_numpy(np.arange(N, dtype=np.int32))
+        # parallel loops: the rows and matrix entries of each block of `order` before it (a prefix sum)
+        self.row_block = ti.Vector.field(2, ti.i32, 1 if self.serial else (N + SCAN_BLOCK - 1) // SCAN_BLOCK)
         self.reorder_every = case.solver.reorder_every if self.pcg.ssor else 0
 
     def _build_probes(self):
@@ -522,20 +524,54 @@ class MPSSolver:
 
     @ti.func
     def _number_rows_in_order(self):
-        """Rows in the order of ``order`` (by height, then x: what SSOR needs), one sequential pass."""
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            m = 0
-            seg = 0
-            for k in range(self.n):
-                i = self.order[k]
-                if self.row_of[i] > 0:
-                    seg = self._take_row(i, m, seg)
-                    m += 1
-                else:
-                    self.row_of[i] = -1
-            self.pcg.nrows[None] = m
-            self.stats[S_NROWS] = m
+        """Rows in the order of ``order`` (by height, then x: what SSOR needs). With serial loops one
+        sequential pass; with parallel loops the same numbering from a prefix sum over blocks of
+        ``order`` (each block's rows and entries in parallel, the block totals in one short task)."""
+        if ti.static(self.serial):
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                m = 0
+                seg = 0
+                for k in range(self.n):
+                    i = self.order[k]
+                    if self.row_of[i] > 0:
+                        seg = self._take_row(i, m, seg)
+                        m += 1
+                    else:
+                        self.row_of[i] = -1
+                self.pcg.nrows[None] = m
+                self.stats[S_NROWS] = m
+        else:
+            nb = ti.static((self.n + SCAN_BLOCK - 1) // SCAN_BLOCK)
+            for b in range(nb):
+                m = 0
+                seg = 0
+                for k in range(b * SCAN_BLOCK, ti.min(self.n, (b + 1) * SCAN_BLOCK)):
+                    i = self.order[k]
+                    if self.row_of[i] > 0:
+                        m += 1
+                        seg += self.row_room[i]
+                self.row_block[b] = ti.Vector([m, seg])
+            for _ in range(1):
+                m = 0
+                seg = 0
+                for b in range(nb):
+                    t = self.row_block[b]
+                    self.row_block[b] = ti.Vector([m, seg])
+                    m += t[0]
+                    seg += t[1]
+                self.pcg.nrows[None] = m
+                self.stats[S_NROWS] = m
+            for b in range(nb):
+                m = self.row_block[b][0]
+                seg = self.row_block[b][1]
+                for k in range(b * SCAN_BLOCK, ti.min(self.n, (b + 1) * SCAN_BLOCK)):
+                    i = self.order[k]
+                    if self.row_of[i] > 0:
+                        seg = self._take_row(i, m, seg)
+                        m += 1
+                    else:
+                        self.row_of[i] = -1
 
     @ti.func
     def _number_rows_by_cell(self):
