@@ -99,6 +99,8 @@ def test_bench_command_line_refusals(capsys):
     assert "takes no case file" in capsys.readouterr().err
     assert main(["bench"]) == 2
     assert "needs a case file" in capsys.readouterr().err
+    assert main(["bench", "--suite", "--roofline"]) == 2
+    assert "takes a case file, not --suite" in capsys.readouterr().err
     assert main(["bench", "--suite", "--only", "nosuch"]) == 2
     assert "expected one of" in capsys.readouterr().err
     assert main(["study", "accuracy", "--out", "x", "--cases", "/nonexistent"]) == 2

@@ -51,6 +51,8 @@ def build_parser():
     b.add_argument("case", nargs="?", default=None, help="case file (not with --suite)")
     b.add_argument("--suite", action="store_true",
                    help="run the benchmark suite (2D l0 = 0.002, 0.001 and 0.0005, 3D), each configuration in its own process")
+    b.add_argument("--roofline", action="store_true",
+                   help="with a case: the copy bandwidth of this machine and the bandwidth each stage reaches")
     b.add_argument("--cases", default="cases", help="with --suite: the directory of the case files (default cases)")
     b.add_argument("--only", action="append", default=None, metavar="NAME", help="with --suite: only this entry")
     b.add_argument("--steps", type=_positive(int), default=1100, help="last measured step (default 1100)")
@@ -244,6 +246,9 @@ def main(argv=None):
             if args.case is not None:
                 print("error: bench --suite takes no case file", file=sys.stderr)
                 return 2
+            if args.roofline:
+                print("error: bench --roofline takes a case file, not --suite", file=sys.stderr)
+                return 2
             from taichi_mps.apps.bench import SUITE, run_suite, suite_table
             names = [s[0] for s in SUITE]
             for n in args.only or []:
@@ -311,9 +316,14 @@ def main(argv=None):
                                     checkpoint_every=args.checkpoint_every), out)
         if args.command == "bench":
             case = start_backend(args.arch, args.threads, case)
-            from taichi_mps.apps.bench import bench, print_bench
-            res = bench(case, steps=args.steps, warmup=args.warmup, threads=args.threads)
-            print_bench(res)
+            if args.roofline:
+                from taichi_mps.apps.roofline import print_roofline, roofline
+                res = roofline(case, steps=args.steps, warmup=args.warmup, threads=args.threads)
+                print_roofline(res)
+            else:
+                from taichi_mps.apps.bench import bench, print_bench
+                res = bench(case, steps=args.steps, warmup=args.warmup, threads=args.threads)
+                print_bench(res)
             if args.json:
                 import json
                 from taichi_mps.io.files import atomic_write_text
