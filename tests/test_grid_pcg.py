@@ -353,6 +353,18 @@ def test_multigrid_pcg_gives_the_same_bits_in_parallel_and_serial_mode():
         it, res, ok = s.solve()
         assert ok
         got[serial] = it, solution(s, perm, 1600)
+        if not serial:
+            # the first solve reads the stop flag after every launch; the same solve again queues a
+            # first batch of the last count less two: 3 reads instead of one per iteration, and
+            # launches after the stop would change nothing
+            assert s.flag_reads == it
+            s.x.fill(0.0)
+            assert s.solve()[0] == it and s.flag_reads == 3
+            assert np.array_equal(solution(s, perm, 1600), got[False][1])
+            s.x.fill(0.0)
+            s.last_iters = it + 7           # a first batch 5 launches past the stop: they do nothing
+            assert s.solve()[0] == it and s.flag_reads == 1
+            assert np.array_equal(solution(s, perm, 1600), got[False][1])
     assert got[True][0] == got[False][0]
     assert np.array_equal(got[True][1], got[False][1])
     assert np.linalg.norm(got[True][1] - np.linalg.solve(A, b)) / np.linalg.norm(got[True][1]) < 1e-8

@@ -485,17 +485,18 @@ class CellMultigrid:
             for cc in ti.static(range(self.NC)):
                 col = ti.static(cc if fwd else self.NC - 1 - cc)
                 if ti.static(lev == 0):
-                    for q in range(self.cbeg[0, col], self.cbeg[0, col + 1]):
+                    lo0 = self.cbeg[0, col]
+                    for q in range(lo0, lo0 + (self.cbeg[0, col + 1] - lo0) * pcg._live()):
                         self._row_sweep(pcg, self.act[q], r, z, fwd)
                 else:
                     o = ti.static(self.offs[lev - 1])
                     lo, hi = self.cbeg[lev - 1, col], self.cbeg[lev - 1, col + 1]
-                    for j in range(hi - lo):
+                    for j in range((hi - lo) * pcg._live()):
                         q = lo + j if ti.static(fwd) else hi - 1 - j
                         self._relax(lev, self.act[o + q])
         elif ti.static(op == RESTRICT):
             co = ti.static(self.offs[lev])
-            for k in range(self.cbeg[lev, self.NC]):
+            for k in range(self.cbeg[lev, self.NC] * pcg._live()):
                 p = self.act[co + k]
                 if ti.static(lev == 0):
                     # after the forward sweep from z = 0, (D + L) z = r, so r - A z = -U z: half a product
@@ -508,15 +509,15 @@ class CellMultigrid:
                     self._restrict_cell(lev, p)
         elif ti.static(op == PROLONG):
             if ti.static(lev == 0):
-                for i in range(pcg.nrows[None]):
+                for i in range(pcg.nrows[None] * pcg._live()):
                     z[i] += self.x[self.agg[i]]
             else:
                 o = ti.static(self.offs[lev - 1])
-                for k in range(self.cbeg[lev - 1, self.NC]):
+                for k in range(self.cbeg[lev - 1, self.NC] * pcg._live()):
                     self._prolong_cell(lev, self.act[o + k])
         elif ti.static(op == COARSE):
             o = ti.static(self.offs[lev - 1])
-            for k in range(self.cbeg[lev - 1, self.NC]):
+            for k in range(self.cbeg[lev - 1, self.NC] * pcg._live()):
                 self.x[o + self.act[o + k]] = 0.0
             for _ in ti.static(range(self.coarse_sweeps)):
                 self._op(pcg, PRE, lev, 1, r, z)
@@ -529,7 +530,7 @@ class CellMultigrid:
              n_ops: ti.template(), times: ti.template()):
         """The operations of ``sched``, ``times`` times over, in one sequential task. The same
         arithmetic in the same order as ``_op``'s loops: the rows and cells in colour order."""
-        for _ in range(1):
+        for _ in range(pcg._live()):
             for kk in range(n_ops * times):
                 k = kk % n_ops
                 op, lev = sched[k, 0], sched[k, 1]
@@ -575,7 +576,7 @@ class CellMultigrid:
     def apply(self, pcg: ti.template(), r: ti.template(), z: ti.template(), serial: ti.template()):
         """z = M r: one cycle from z = 0. ``serial``: the whole cycle in one task; else the levels
         above ``split`` in parallel loops, one per colour of a sweep."""
-        for i in range(pcg.nrows[None]):
+        for i in range(pcg.nrows[None] * pcg._live()):
             z[i] = 0.0
         if ti.static(serial):
             self._run(pcg, r, z, self.sched_full, self.n_full, 1)

@@ -85,6 +85,8 @@ class PCG:
             self.part = ti.field(real, (n_max + REDUCE_BLOCK - 1) // REDUCE_BLOCK)
         self.s = ti.field(real, 8)
         self.iters = ti.field(ti.i32, ())
+        self.last_iters = 0                  # the last solve's iterations (the parallel mode's first batch)
+        self.flag_reads = 0                  # host reads of the stop flag in the last parallel solve
         self.done = ti.field(ti.i32, ())
         self.residual = ti.field(real, ())
 
@@ -347,17 +349,23 @@ class PCG:
     @ti.func
     def _reduce(self, term: ti.template(), slot: ti.template()):
         """s[slot] = the sum over the rows of term(i) (which may also update row i)."""
-        m = self.nrows[None]
+        m = self.nrows[None] * self._live()
         for blk in range((m + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
             acc = 0.0
             for i in range(blk * REDUCE_BLOCK, ti.min(m, (blk + 1) * REDUCE_BLOCK)):
                 acc += term(i)
             self.part[blk] = acc
-        for _ in range(1):
+        for _ in range(self._live()):
             tot = 0.0
             for blk in range((self.nrows[None] + REDUCE_BLOCK - 1) // REDUCE_BLOCK):
                 tot += self.part[blk]
             self.s[slot] = tot
+
+    @ti.func
+    def _live(self):
+        """1 while the CG goes on, 0 once it has stopped: the iteration's loops run this many times
+        (over their rows), so launches past convergence do nothing and the host may queue several."""
+        return 1 - self.done[None]
 
     @ti.func
     def _mg_residual(self, i):
@@ -405,19 +413,19 @@ class PCG:
         direction (beta = 0 on the first), then the step along it and the test for convergence."""
         self.mg.apply(self, self.r, self.z, ti.static(self.serial))
         self._reduce(self._mg_rz, RZNEW)
-        for _ in range(1):
+        for _ in range(self._live()):
             bt = 0.0
             if self.s[RZ] > 0.0:
                 bt = self.s[RZNEW] / self.s[RZ]
             self.s[BETA] = bt
             self.s[RZ] = self.s[RZNEW]
-        for i in range(self.nrows[None]):
+        for i in range(self.nrows[None] * self._live()):
             self.p[i] = self.z[i] + self.s[BETA] * self.p[i]
         self._reduce(self._mg_pq, PQ)
-        for _ in range(1):
+        for _ in range(self._live()):
             self._alpha()
         self._reduce(self._mg_update, RR)
-        for _ in range(1):
+        for _ in range(self._live()):
             self.iters[None] += 1
             if self.s[RR] <= self.s[TOL2] or self.iters[None] >= self.max_iter or self.s[PQ] <= 0.0:
                 self.done[None] = 1
@@ -448,6 +456,7 @@ class PCG:
         """z = M r alone (tests): the multigrid preconditioner of the loaded matrix."""
         ti.loop_config(serialize=True)
         for _ in range(1):
+            self.done[None] = 0
             self.mg.setup(self, True)
             self.mg.apply(self, self.r, self.z, True)
 
@@ -457,8 +466,7 @@ class PCG:
             self._solve_mg()
         elif self.has_mg:
             self._mg_init_parallel()
-            while self.done[None] == 0:
-                self._mg_iterate_parallel()
+            self._launch_until_done(self._mg_iterate_parallel, 1)
             self._finish_parallel()
         elif self.ssor:
             self._solve_ssor()
@@ -466,11 +474,29 @@ class PCG:
             self._solve_serial()
         else:
             self._init_parallel()
-            while self.done[None] == 0:
-                self._iterate_parallel()
+            self._launch_until_done(self._iterate_parallel, self.check_every)
         return self.result()
+
+    def _launch_until_done(self, launch, per_launch):
+        """Parallel mode: queue the iteration kernel (per_launch iterations each) and read the stop
+        flag first after as many iterations as the last solve took less two (successive steps'
+        counts differ by a few), then after every launch. A launch after the CG has stopped does
+        nothing (``_live``), so the answer and the iteration count are those of a read after every
+        launch. A launch that does nothing still costs its tasks' start-up (about a hundred a
+        multigrid iteration), so the first batch stops short of the expected count rather than
+        passing it."""
+        n = max(1, (self.last_iters - 2) // per_launch)
+        self.flag_reads = 0
+        while True:
+            for _ in range(n):
+                launch()
+            self.flag_reads += 1
+            if self.done[None] != 0:
+                return
+            n = 1
 
     def result(self):
         it = int(self.iters[None])
+        self.last_iters = it
         res = float(self.residual[None])
         return it, res, res <= self.tol
