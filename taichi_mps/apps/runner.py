@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from taichi_mps.case import Case, case_to_toml
-from taichi_mps.io.files import (atomic_savez, atomic_write_text, csv_text, nan_to_null, prepare_out_dir,
-                                 remove_stale_temporaries)
+from taichi_mps.io.files import (atomic_savez, atomic_write_text, csv_text, nan_to_null, output_subdirs,
+                                 prepare_out_dir, remove_stale_temporaries)
 from taichi_mps.analysis.signals import arrival_time, centred_difference, moving_average_t
 from taichi_mps.analysis.measures import first_impact, residual_height, surge_front
 
@@ -351,6 +351,7 @@ def resume_run(out: Path, *, end_time=None, log=print, render=None, checkpoint_e
     n = remove_stale_temporaries(out)
     if n:
         log(f"removed {n} temporary file(s) left by the interrupted run")
+    output_subdirs(out)
     case = load_case(out / "case.toml")
     meta = json.loads(str(np.load(out / CHECKPOINT)["meta"]))
     end_time = float(meta["end_time"]) if end_time is None else float(end_time)

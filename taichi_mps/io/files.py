@@ -25,8 +25,14 @@ def prepare_out_dir(out: Path, force: bool) -> None:
                 for f in d.iterdir():
                     f.unlink()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "snapshots").mkdir(exist_ok=True)
-    (out / "frames").mkdir(exist_ok=True)
+    output_subdirs(out)
+
+
+def output_subdirs(out: Path) -> None:
+    """The run directory's folders for snapshots and frames (a resumed run may have lost them: a
+    checkpoint and its case copied into a fresh directory)."""
+    (Path(out) / "snapshots").mkdir(exist_ok=True)
+    (Path(out) / "frames").mkdir(exist_ok=True)
 
 
 def atomic_write_text(path: Path, text: str) -> None:
