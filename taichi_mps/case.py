@@ -179,6 +179,11 @@ class Model:
                                      "missing half neighbourhood halves the normal component); 'mirror' = the normal "
                                      "component (along F, eq. 8) doubled, as mirrored neighbours beyond the surface "
                                      "would give (with 'sum' and 'min')")
+    surface_pressure: str = _opt("zero", choices=("zero", "lagged"),
+                                 doc="value of a free-surface (Dirichlet) fluid particle: 'zero' = P = 0 at its "
+                                     "centre (the paper's); 'lagged' = P = (l0/2) max(0, -dP/dy), dP/dy its own "
+                                     "pressure gradient from the last step's pressures: the zero of the pressure "
+                                     "then lies half a spacing above the surface particle, at the water's surface")
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
     collision_distance: float = _opt(0.5, lo=0.0, hi=1.0, doc="collision distance [l0]")
     restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")

@@ -141,6 +141,53 @@ def test_mirror_surface_gradient_holds_the_top_layer_of_a_hydrostatic_block(prec
                                rtol=rtol, atol=rtol * rho_g)
 
 
+def test_lagged_surface_pressure_puts_the_zero_half_a_spacing_above_the_top_layer():
+    """model.surface_pressure = 'lagged' on a lattice block at rest whose pressure is
+    rho g (y_top + l0/2 - y) (zero at the water's surface, half a spacing above the top layer's
+    centres): each top-layer particle's Dirichlet value is (l0/2)(-dP/dy) of its own sum gradient.
+    On the half lattice below it that gradient is the lattice sum computed here in numpy (0.909 rho g
+    in 2D at re_grad = 2.3, where P = 0 on the top layer gives exactly rho g / 2), and the rows of
+    the layer below carry w P_s of those neighbours on their right-hand side. Tolerance: round-off
+    of the lattice sums."""
+    from taichi_mps.core.operators import gradient_constant, gradient_weight, lattice_offsets
+    rho_g = 1000.0 * 9.81
+    case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__surface_pressure="lagged")
+    s = MPSSolver(case)
+    x, l0 = s.parts.x, s.l0
+    fl = s.parts.kind == 0
+    y_top = x[fl, 1].max()
+    s.p.from_numpy(np.where(fl, rho_g * (y_top + 0.5 * l0 - x[:, 1]), 0.0))
+    s.surface_at_rest()
+    s.assemble(s.dt)
+    top = fl & (x[:, 1] > y_top - 0.5 * l0) & (x[:, 0] > 0.1 + 2.4 * l0) & (x[:, 0] < 0.3 - 2.4 * l0)
+    assert top.sum() == 16
+    re = case.model.re_grad
+    d = lattice_offsets(2, re)
+    below = d[:, 1] <= 0
+    r = np.linalg.norm(d[below], axis=1)
+    pj = 0.5 - d[below, 1]                          # P / (rho g l0) of the neighbours; 0.5 at the particle
+    dpdy = gradient_constant(2, "sqrt", re) * ((0.5 + pj) * d[below, 1] * gradient_weight("sqrt", r, re)).sum()
+    assert -0.95 < dpdy < -0.85
+    np.testing.assert_allclose(s.p_surf.to_numpy()[top], 0.5 * l0 * rho_g * -dpdy, rtol=1e-9)
+    # a row just under the top layer: its right-hand side exceeds the zero-surface model's by the
+    # sum of w P_s over its Dirichlet neighbours
+    zero = MPSSolver(block_case([0.1, 0.1], [0.3, 0.3], l0=0.01))
+    zero.p.from_numpy(s.p.to_numpy())
+    zero.surface_at_rest()
+    zero.assemble(zero.dt)
+    row_l, row_z = s.row_of.to_numpy(), zero.row_of.to_numpy()
+    under = np.flatnonzero(fl & (np.abs(x[:, 1] - (y_top - l0)) < 0.1 * l0) & (np.abs(x[:, 0] - 0.2) < 0.6 * l0))
+    i = int(under[0])
+    assert row_l[i] >= 0 and row_z[i] >= 0
+    db = s.pcg.b.to_numpy()[row_l[i]] - zero.pcg.b.to_numpy()[row_z[i]]
+    dist = np.linalg.norm(x - x[i], axis=1)
+    nb = (s.surf.to_numpy() == 1) & (dist < case.model.re_lap * l0) & (dist > 0) & fl
+    from taichi_mps.core.operators import weight
+    want = (s.const.c_lap * weight(dist[nb], case.model.re_lap * l0) * s.p_surf.to_numpy()[nb]).sum()
+    assert want > 0
+    np.testing.assert_allclose(db, want, rtol=1e-9)
+
+
 def test_free_surface_flags_mark_the_outer_layer_only(block_solver):
     s = block_solver
     _, surf = s.surface_at_rest()

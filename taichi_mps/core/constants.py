@@ -66,6 +66,7 @@ class Constants:
     gradient_corrected: bool
     corr_repel: bool
     surface_mirror: bool
+    surface_lagged: bool     # surface particles at P = (l0/2) max(0, -dP/dy) of the last pressures
     # ---- corrector's extras
     collision: bool
     col_dist: float
@@ -119,6 +120,7 @@ class Constants:
             gradient_corrected=m.gradient in ("corrected", "corrected_min"),
             corr_repel=m.gradient == "corrected_min",
             surface_mirror=m.surface_gradient == "mirror",
+            surface_lagged=m.surface_pressure == "lagged",
             collision=m.collision, col_dist=m.collision_distance * l0, restitution=m.restitution,
             collide_early=m.collision and m.collision_stage == "predictor",
             shifting=m.shifting,

@@ -119,6 +119,8 @@ class MPSSolver:
         # model.surface_interior_min: the interior fluid neighbours of each particle (second flagging pass)
         self.n_interior = ti.field(ti.i32, N if self.const.interior_min > 0 else 1)
         self.cav = ti.field(ti.i32, N)        # 1: a pressure unknown whose solved P < 0, set to P = 0
+        # model.surface_pressure = 'lagged': the Dirichlet value of each free-surface fluid particle
+        self.p_surf = ti.field(real, N if self.const.surface_lagged else 1)
         self.p_th = ti.field(real, N)         # quasi-compressible: the pressure P^n of the equation of state
         # the density term's share gamma (dt div u* + dn/n0) of the row's source: used only when the
         # equation of state does not remember it (model.density_memory = false)
@@ -442,6 +444,13 @@ class MPSSolver:
             self.row_of[i] = unk
             if ti.static(self.pcg.has_mg):
                 self.row_of[i] = -2 if unk else -1      # -2: an unknown not yet numbered
+            if ti.static(self.const.surface_lagged):
+                # the zero of the pressure half a spacing above the surface particle: P = (l0/2) (-dP/dy),
+                # the particle's own gradient of the last step's pressures (at r*)
+                ps = 0.0
+                if self.active[i] and self.kind[i] == FLUID and dirichlet == 1 and self.cav[i] == 0:
+                    ps = 0.5 * self.l0 * ti.max(0.0, -self._grad_p(i)[1])
+                self.p_surf[i] = ps
         if ti.static(self.pcg.has_mg):
             self._number_rows_by_cell()
         else:
@@ -452,6 +461,7 @@ class MPSSolver:
             i = self.part_of[r]
             xi = self.x[i]
             diag = 0.0
+            known = 0.0                 # sum of w P_j over the Dirichlet neighbours (surface_pressure = 'lagged')
             lo = self.pcg.beg[r]
             up = self.pcg.uend[r]
             near_surface = 0
@@ -468,6 +478,9 @@ class MPSSolver:
                         if rj >= 0 or self.surf[j] == 1 or self.cav[j] == 1:
                             w = self.const.c_lap * w_ti(dist, self.const.re_lap)
                             diag += w
+                            if ti.static(self.const.surface_lagged):
+                                if rj < 0:
+                                    known += w * self.p_surf[j]
                             if rj >= 0 and rj < r:           # lower entries from the front
                                 self.pcg.col[lo] = rj
                                 self.pcg.val[lo] = -w
@@ -498,7 +511,7 @@ class MPSSolver:
             self.pcg.diag[r] = diag * (1.0 + 1e-12)
             isolated = diag == 0.0        # no neighbour takes part (e.g. a particle pushed into a wall): P = 0
             src = (1.0 - gi) * rho / dt * self.div[i] - gi * rho / (dt * dt) * dn / self.const.n0
-            self.pcg.b[r] = -src
+            self.pcg.b[r] = -src + known
             if ti.static(not self.const.density_memory):
                 self.p_dens[i] = 0.0 if isolated else gi * (dt * self.div[i] + dn / self.const.n0)
             if ti.static(self.const.c_sound > 0.0):
@@ -634,9 +647,11 @@ class MPSSolver:
                     self._flag_nan(i, 2)
             else:
                 self.p[i] = 0.0
+                if ti.static(self.const.surface_lagged):
+                    self.p[i] = self.p_surf[i]
             if ti.static(self.const.c_sound > 0.0):
                 kap = self._kappa(dt)
-                self.p_th[i] = (self.p[i] + kap * self.p_th[i]) / (1.0 + kap) if r >= 0 else 0.0
+                self.p_th[i] = (self.p[i] + kap * self.p_th[i]) / (1.0 + kap) if r >= 0 else self.p[i]
                 if ti.static(not self.const.density_memory):
                     # P^(n+1) - P^n = -rho c^2 dt div u^(n+1): the row's density term, whose share of
                     # (Q - P^n)/(1 + kappa) is rho c^2 gamma (dt div u* + dn/n0), is not remembered
