@@ -362,7 +362,9 @@ def test_multigrid_pcg_gives_the_same_bits_in_parallel_and_serial_mode():
             assert s.solve()[0] == it and s.flag_reads == 3
             assert np.array_equal(solution(s, perm, 1600), got[False][1])
             s.x.fill(0.0)
-            s.last_iters = it + 7           # a first batch 5 launches past the stop: they do nothing
+            assert s.solve(slot=1)[0] == it and s.flag_reads == it     # another slot: no count yet
+            s.x.fill(0.0)
+            s.last_iters[0] = it + 7        # a first batch 5 launches past the stop: they do nothing
             assert s.solve()[0] == it and s.flag_reads == 1
             assert np.array_equal(solution(s, perm, 1600), got[False][1])
     assert got[True][0] == got[False][0]

@@ -186,6 +186,9 @@ def test_lagged_surface_pressure_puts_the_zero_half_a_spacing_above_the_top_laye
     want = (s.const.c_lap * weight(dist[nb], case.model.re_lap * l0) * s.p_surf.to_numpy()[nb]).sum()
     assert want > 0
     np.testing.assert_allclose(db, want, rtol=1e-9)
+    # after the solve the surface particles hold their Dirichlet values, the rows their solution
+    s.solve_pressure(s.dt)
+    np.testing.assert_array_equal(s.p.to_numpy()[top], s.p_surf.to_numpy()[top])
 
 
 def test_free_surface_flags_mark_the_outer_layer_only(block_solver):

@@ -52,7 +52,8 @@ def build_parser():
     b.add_argument("--suite", action="store_true",
                    help="run the benchmark suite (2D l0 = 0.002, 0.001 and 0.0005, 3D), each configuration in its own process")
     b.add_argument("--roofline", action="store_true",
-                   help="with a case: the copy bandwidth of this machine and the bandwidth each stage reaches")
+                   help="with a case: instead of the timing report, the machine's copy bandwidth and the "
+                        "bandwidth each stage reaches against it")
     b.add_argument("--cases", default="cases", help="with --suite: the directory of the case files (default cases)")
     b.add_argument("--only", action="append", default=None, metavar="NAME", help="with --suite: only this entry")
     b.add_argument("--steps", type=_positive(int), default=1100, help="last measured step (default 1100)")

@@ -23,7 +23,7 @@ import numpy as np
 I32 = 4
 
 
-def _copy_kernels(real):
+def _copy_kernels():
     import taichi as ti
 
     @ti.kernel
@@ -50,7 +50,7 @@ def stream_copy(n_bytes, real_bytes=8, repeats=7):
     b = ti.field(real, n)
     a.fill(1.0)
     out = {}
-    for name, kern in zip(("serial", "parallel"), _copy_kernels(real)):
+    for name, kern in zip(("serial", "parallel"), _copy_kernels()):
         kern(a, b)
         ti.sync()
         times = []
@@ -86,36 +86,48 @@ def sizes(solver):
 
 def solve_bytes(s, real_bytes, preconditioner, check_every=4, mg=None):
     """Bytes per CG iteration of the PPE solve (``sizes`` dict s), from the loops of ``core/pcg.py``:
-    the matrix (value + column) and the row pointers once per pass over it, and each row vector per
-    pass. SSOR (Eisenstat's form): one backward sweep over the upper part and one forward sweep over
-    the lower part, 18 vector passes, and every ``check_every`` iterations the true residual (one
-    more matrix pass); Jacobi: one product, 12 vector passes; the multigrid: the CG's product and 13
-    vector passes, plus its cycle (``mg_cycle_bytes``)."""
+    the matrix (value + column) and its row pointers once per pass over it (``matrix_pass``), and
+    each row vector per pass. SSOR (Eisenstat's form): one backward sweep over the upper part and
+    one forward sweep over the lower part (one whole matrix), 18 vector passes, and every
+    ``check_every`` iterations the true residual (the lower part and 3 vectors); Jacobi: one
+    product, 12 vector passes; the multigrid: the CG's product and 14 vector passes, plus its cycle
+    (``mg_cycle_bytes``)."""
     R, rows, nnz = real_bytes, s["rows"], s["nnz"]
-    matrix = nnz * (R + I32) + rows * (R + 3 * I32)         # entries, diagonal, beg/nlo or ubeg/uend
     if preconditioner == "ssor":
-        return matrix + 18 * rows * R + (matrix + 3 * rows * R) / check_every
+        return matrix_pass(s, R) + 18 * rows * R + (matrix_pass(s, R, 0.5) + 3 * rows * R) / check_every
     if preconditioner == "jacobi":
-        return matrix + 12 * rows * R
-    return matrix + 13 * rows * R + (mg_cycle_bytes(mg, s, R) if mg is not None else 0.0)
+        return matrix_pass(s, R) + 12 * rows * R
+    return matrix_pass(s, R) + 14 * rows * R + (mg_cycle_bytes(mg, s, R) if mg is not None else 0.0)
+
+
+def matrix_pass(s, R, part=1.0):
+    """Bytes of one pass over the PPE matrix's entries (value and column), its diagonal and its row
+    pointers: ``part`` = 1 for a product (both triangles: beg, nlo, ubeg, uend), 0.5 for one
+    triangle (two pointers)."""
+    return part * s["nnz"] * (R + I32) + s["rows"] * (R + part * 4 * I32)
 
 
 def mg_cycle_bytes(mg, s, R):
-    """Bytes of one multigrid cycle, walking its schedule: on the particle rows (level 0) a sweep or
-    a residual is a pass over the matrix and 3 vectors, a prolongation 2 vectors and the cell index;
-    on a cell level a sweep or restriction reads the 3^D stencil and 3 vectors of its cells holding
-    rows, a prolongation or a zeroing 2 or 1 vectors of them."""
-    from taichi_mps.core.multigrid import COARSE, POST, PRE, PROLONG, RESTRICT, ZERO
-    rows, nnz = s["rows"], s["nnz"]
-    fine = nnz * (R + I32) + rows * (R + 3 * I32) + 3 * rows * R
+    """Bytes of one multigrid cycle, walking its schedule (``sched_full``): on the particle rows
+    (level 0) the forward sweep from zero reads the lower triangle, the residual for the
+    restriction the upper one, the backward sweep the whole matrix, each with 3 vectors, and a
+    prolongation 2 vectors and the cell index; on a cell level a sweep or restriction reads the 3^D
+    stencil and 3 vectors of its cells holding rows, a prolongation or a zeroing 2 or 1 vectors."""
+    from taichi_mps.core.multigrid import POST, PRE, PROLONG, RESTRICT, ZERO
+    rows = s["rows"]
     active = mg.cbeg.to_numpy()[:, mg.NC]
     total = 0.0
     for op, lev in mg.sched_full.to_numpy():
         if lev == 0:
-            total += fine if op in (PRE, POST, RESTRICT) else rows * (2 * R + I32)
+            if op in (PRE, RESTRICT):
+                total += matrix_pass(s, R, 0.5) + 3 * rows * R
+            elif op == POST:
+                total += matrix_pass(s, R) + 3 * rows * R
+            else:
+                total += rows * (2 * R + I32)
         else:
             cells = int(active[lev - 1])
-            if op in (PRE, POST, RESTRICT, COARSE):
+            if op in (PRE, POST, RESTRICT):
                 total += cells * (mg.S * R + 3 * R + I32)
             elif op == PROLONG:
                 total += cells * 2 * R
@@ -144,7 +156,7 @@ def stage_bytes(s, real_bytes, cg_iters, preconditioner, rebuild_share, check_ev
         "ppe_assemble": N * (11 * I32 + vec + 4 * R) + lists + rows * (5 * I32 + 3 * R) + nnz * (R + I32),
         # the CG iterations, its start (one residual) and the scatter of P to the particles
         "ppe_solve": cg_iters * solve_bytes(s, R, preconditioner, check_every, mg)
-        + (nnz * (R + I32) + 4 * rows * R) + N * (I32 + R),
+        + (matrix_pass(s, R) + 4 * rows * R) + N * (I32 + R),
         # gradient pass: active, kind, x, u*, P, the list; write v, x; then the checks and measures
         "corrector": N * (2 * I32 + 4 * vec + R) + lists + N * (2 * I32 + 2 * vec + 2 * R),
     }
@@ -191,12 +203,12 @@ def roofline(case, steps=60, warmup=20, threads=None):
         loops = "serial" if (solver.serial_cg if k == "ppe_solve" else serial) else "parallel"
         stages.append(dict(stage=k, ms=1e3 * t, bytes=b, bandwidth=bw, loops=loops,
                            of_cache=bw / ceil["cache"][loops], of_memory=bw / ceil["memory"][loops]))
-    working_set = sum(q["bytes"] for q in stages if q["stage"] != "ppe_solve")
+    particle_bytes = sum(q["bytes"] for q in stages if q["stage"] != "ppe_solve")
     return dict(case=case.name, n=int(s["n"]), rows=s["rows"], nnz=s["nnz"], entries=s["entries"],
                 precision=case.solver.precision, preconditioner=pre, threads=threads,
                 cg_iters_per_step=float(np.mean(iters)), rebuild_share=builds[0] / n_steps,
                 median_ms_per_step=1e3 * float(np.median(totals)), ceilings=ceil, stages=stages,
-                step_bytes=float(sum(traffic.values())), particle_stage_bytes=working_set)
+                step_bytes=float(sum(traffic.values())), particle_stage_bytes=particle_bytes)
 
 
 def print_roofline(r):

@@ -69,10 +69,7 @@ def case_difference(run_dir, spec):
     written before a setting existed matches when that setting is at its default."""
     from taichi_mps.case import case_to_toml
     from taichi_mps.case import parse_overrides
-    try:
-        want = load_case(spec["case"], parse_overrides(spec["sets"]))
-    except (OSError, CaseError) as e:
-        return f"the requested case does not load ({e})"
+    want = load_case(spec["case"], parse_overrides(spec["sets"]))     # checked before any run: it loads
     try:
         have = load_case(Path(run_dir) / "case.toml")
     except (OSError, CaseError) as e:
@@ -86,7 +83,7 @@ def case_difference(run_dir, spec):
             table = x
         if x != y:
             return f"{table} {x.strip()!r} there, {y.strip()!r} asked for"
-    return "the water blocks or probes differ"
+    return "a setting differs"
 
 
 def run_one(spec):
@@ -100,7 +97,11 @@ def run_one(spec):
     if spec.get("checkpoint_every"):
         common += ["--checkpoint-every", str(spec["checkpoint_every"])]
     if (run_dir / "checkpoint.npz").is_file():
-        diff = case_difference(run_dir, spec)
+        try:
+            diff = case_difference(run_dir, spec)
+        except (OSError, CaseError) as e:
+            return dict(name=spec["name"], values=spec["values"], dir=str(run_dir), returncode=2, wall_time_s=0.0,
+                        status="failed", log=str(log_path), error=f"error: the sweep's case does not load: {e}")
         if diff is not None:
             # never overwrite a checkpointed run of another case: the user moves it or picks another --out
             return dict(name=spec["name"], values=spec["values"], dir=str(run_dir), returncode=2, wall_time_s=0.0,

@@ -40,8 +40,9 @@ every halving of l0 (docs/performance.md, the preconditioner study).
 import numpy as np
 import taichi as ti
 
+from taichi_mps.core.grid import SCAN_BLOCK      # cells per block of the prefix sums
+
 PRE, RESTRICT, COARSE, PROLONG, POST, ZERO, TAIL = range(7)
-SCAN_BLOCK = 256        # cells per block of the prefix sums
 
 
 def level_dims(dims, min_cells=8, max_levels=16):

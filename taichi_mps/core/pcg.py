@@ -85,8 +85,9 @@ class PCG:
             self.part = ti.field(real, (n_max + REDUCE_BLOCK - 1) // REDUCE_BLOCK)
         self.s = ti.field(real, 8)
         self.iters = ti.field(ti.i32, ())
-        self.last_iters = 0                  # the last solve's iterations (the parallel mode's first batch)
-        self.flag_reads = 0                  # host reads of the stop flag in the last parallel solve
+        self.last_iters = {}                 # slot -> its last solve's iterations (the parallel first batch)
+        self.slot = 0
+        self.flag_reads = 0                  # host reads of the stop flag in the last solve (parallel mode)
         self.done = ti.field(ti.i32, ())
         self.residual = ti.field(real, ())
 
@@ -460,8 +461,12 @@ class PCG:
             self.mg.setup(self, True)
             self.mg.apply(self, self.r, self.z, True)
 
-    def solve(self):
-        """Solve A x = b from the current x (warm start). Returns (iterations, residual, converged)."""
+    def solve(self, slot=0):
+        """Solve A x = b from the current x (warm start). Returns (iterations, residual, converged).
+        ``slot`` names the kind of solve (a step's first solve, its re-solve), whose last iteration
+        count sizes the parallel mode's first batch of launches."""
+        self.slot = slot
+        self.flag_reads = 0
         if self.has_mg and self.serial:
             self._solve_mg()
         elif self.has_mg:
@@ -479,14 +484,13 @@ class PCG:
 
     def _launch_until_done(self, launch, per_launch):
         """Parallel mode: queue the iteration kernel (per_launch iterations each) and read the stop
-        flag first after as many iterations as the last solve took less two (successive steps'
-        counts differ by a few), then after every launch. A launch after the CG has stopped does
+        flag first after as many iterations as the last solve of the same slot took less two
+        (successive steps' counts differ by a few), then after every launch. A launch after the CG has stopped does
         nothing (``_live``), so the answer and the iteration count are those of a read after every
         launch. A launch that does nothing still costs its tasks' start-up (about a hundred a
         multigrid iteration), so the first batch stops short of the expected count rather than
         passing it."""
-        n = max(1, (self.last_iters - 2) // per_launch)
-        self.flag_reads = 0
+        n = max(1, (self.last_iters.get(self.slot, 0) - 2) // per_launch)
         while True:
             for _ in range(n):
                 launch()
@@ -497,6 +501,6 @@ class PCG:
 
     def result(self):
         it = int(self.iters[None])
-        self.last_iters = it
+        self.last_iters[self.slot] = it
         res = float(self.residual[None])
         return it, res, res <= self.tol

@@ -423,7 +423,8 @@ class MPSSolver:
     def _assemble(self, dt_: ti.f64):
         """Rows of the sign-flipped mixed-source PPE, eq. (7):
         -lap P_i = -(1-gamma) rho/dt div u*_i + gamma rho/dt^2 (n*_i - n0)/n0,
-        Dirichlet P = 0 on surface particles; dummies take no part."""
+        Dirichlet on surface particles (P = 0, or P_s with surface_pressure = 'lagged', whose w P_s
+        joins the neighbours' right-hand side); dummies take no part."""
         dt = ti.cast(dt_, self.real)    # f64 arguments, computed in the case's precision
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
@@ -444,17 +445,21 @@ class MPSSolver:
             self.row_of[i] = unk
             if ti.static(self.pcg.has_mg):
                 self.row_of[i] = -2 if unk else -1      # -2: an unknown not yet numbered
-            if ti.static(self.const.surface_lagged):
-                # the zero of the pressure half a spacing above the surface particle: P = (l0/2) (-dP/dy),
-                # the particle's own gradient of the last step's pressures (at r*)
-                ps = 0.0
-                if self.active[i] and self.kind[i] == FLUID and dirichlet == 1 and self.cav[i] == 0:
-                    ps = 0.5 * self.l0 * ti.max(0.0, -self._grad_p(i)[1])
-                self.p_surf[i] = ps
         if ti.static(self.pcg.has_mg):
             self._number_rows_by_cell()
         else:
             self._number_rows_in_order()
+        if ti.static(self.const.surface_lagged):
+            # the zero of the pressure half a spacing above a surface particle: P_s = (l0/2) max(0, -dP/dy),
+            # its own gradient of the last step's pressures at r* (after the numbering: the corrected
+            # gradients ask which neighbours are rows)
+            ti.loop_config(serialize=self.serial)
+            for i in range(self.n):
+                ps = 0.0
+                if self.active[i] and self.kind[i] == FLUID and self.surf[i] == 1 and self.cav[i] == 0:
+                    if ti.static(not self.const.spp):
+                        ps = 0.5 * self.l0 * ti.max(0.0, -self._grad_p(i)[1])
+                self.p_surf[i] = ps
         rho, g = self.const.rho, self.const.gamma
         ti.loop_config(serialize=self.serial)
         for r in range(self.pcg.nrows[None]):
@@ -472,7 +477,7 @@ class MPSSolver:
                     if dist < self.const.re_n and self.surf[j] == 1:
                         near_surface = 1
                     if dist < self.const.re_lap:
-                        # a participating neighbour: an unknown, or Dirichlet (surface) at P = 0;
+                        # a participating neighbour: an unknown, or Dirichlet (surface: P = 0 or P_s);
                         # walls that are neither (no fluid near) are left out like dummies
                         rj = self.row_of[j]
                         if rj >= 0 or self.surf[j] == 1 or self.cav[j] == 1:
@@ -536,6 +541,21 @@ class MPSSolver:
         return seg + self.row_room[i]
 
     @ti.func
+    def _number_span(self, k0, k1, m0, seg0):
+        """Number the unknowns among order[k0:k1] as rows m0, m0 + 1, ... with matrix segments from
+        seg0 on; the others get no row. Returns the next free row."""
+        m = m0
+        seg = seg0
+        for k in range(k0, k1):
+            i = self.order[k]
+            if self.row_of[i] > 0:
+                seg = self._take_row(i, m, seg)
+                m += 1
+            else:
+                self.row_of[i] = -1
+        return m
+
+    @ti.func
     def _number_rows_in_order(self):
         """Rows in the order of ``order`` (by height, then x: what SSOR needs). With serial loops one
         sequential pass; with parallel loops the same numbering from a prefix sum over blocks of
@@ -543,15 +563,7 @@ class MPSSolver:
         if ti.static(self.serial):
             ti.loop_config(serialize=True)
             for _ in range(1):
-                m = 0
-                seg = 0
-                for k in range(self.n):
-                    i = self.order[k]
-                    if self.row_of[i] > 0:
-                        seg = self._take_row(i, m, seg)
-                        m += 1
-                    else:
-                        self.row_of[i] = -1
+                m = self._number_span(0, self.n, 0, 0)
                 self.pcg.nrows[None] = m
                 self.stats[S_NROWS] = m
         else:
@@ -576,15 +588,8 @@ class MPSSolver:
                 self.pcg.nrows[None] = m
                 self.stats[S_NROWS] = m
             for b in range(nb):
-                m = self.row_block[b][0]
-                seg = self.row_block[b][1]
-                for k in range(b * SCAN_BLOCK, ti.min(self.n, (b + 1) * SCAN_BLOCK)):
-                    i = self.order[k]
-                    if self.row_of[i] > 0:
-                        seg = self._take_row(i, m, seg)
-                        m += 1
-                    else:
-                        self.row_of[i] = -1
+                k0 = b * SCAN_BLOCK
+                self._number_span(k0, ti.min(self.n, k0 + SCAN_BLOCK), self.row_block[b][0], self.row_block[b][1])
 
     @ti.func
     def _number_rows_by_cell(self):
@@ -1081,7 +1086,7 @@ class MPSSolver:
             # the sign-flipped PPE is an M-matrix: with the tension set to P = 0 the other unknowns
             # can only rise, so one re-solve leaves no P < 0 (up to the CG tolerance)
             self._assemble(dt)
-            it2, res, conv = self.pcg.solve()
+            it2, res, conv = self.pcg.solve(slot=1)     # re-solves take fewer iterations: their own count
             iters += it2
         self._scatter_pressure(dt)
         return iters, res, conv
