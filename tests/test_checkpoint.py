@@ -43,41 +43,29 @@ def test_resumed_run_equals_uninterrupted_bitwise(uninterrupted, tmp_path):
     assert s1["status"] == "completed"
     meta = json.loads(str(np.load(out / CHECKPOINT)["meta"]))
     assert meta["t"] == pytest.approx(0.03, abs=1e-9)
+    # a kept checkpoint goes on elsewhere: case.toml and checkpoint.npz alone in an empty directory
+    # (the resume makes its snapshot and frame folders)
+    import shutil
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    for f in ("case.toml", CHECKPOINT):
+        shutil.copy(out / f, fresh / f)
     s2 = resume_run(out, end_time=0.06, log=lambda *a: None)
     assert s2["status"] == "completed" and s2["steps"] == 600
+    assert resume_run(fresh, end_time=0.06, log=lambda *a: None)["steps"] == 600
     a, b = _tables(uninterrupted), _tables(out)
     for f in a:
         assert a[f] == b[f], f
     na, sa = _last_snapshot(uninterrupted)
-    nb, sb = _last_snapshot(out)
-    assert na == nb
-    for k in sa:
-        assert np.array_equal(sa[k], sb[k]), k
+    for d in (out, fresh):
+        nb, sb = _last_snapshot(d)
+        assert na == nb
+        for k in sa:
+            assert np.array_equal(sa[k], sb[k]), k
     ja = json.loads((uninterrupted / "summary.json").read_text())
     jb = json.loads((out / "summary.json").read_text())
     for k in ("probes", "discharge", "steps", "t_end", "n_escaped", "cg_iters_mean"):   # NaN-safe: as text
         assert json.dumps(ja[k], sort_keys=True) == json.dumps(jb[k], sort_keys=True), k
-
-
-def test_a_checkpoint_copied_alone_into_a_fresh_directory_resumes_to_the_same_end(uninterrupted, tmp_path):
-    """The way a kept checkpoint goes on elsewhere: only case.toml and checkpoint.npz are copied
-    into an empty directory. The resume makes its snapshot and frame folders and ends with the
-    uninterrupted run's last snapshot, bit for bit."""
-    import shutil
-    first = tmp_path / "first"
-    run_case(case_file("gradual_dam_2d", **TINY), first, end_time=0.035, render=False, log=lambda *a: None,
-             checkpoint_every=0.01)
-    fresh = tmp_path / "fresh"
-    fresh.mkdir()
-    for f in ("case.toml", CHECKPOINT):
-        shutil.copy(first / f, fresh / f)
-    s = resume_run(fresh, end_time=0.06, log=lambda *a: None)
-    assert s["status"] == "completed" and s["steps"] == 600
-    na, sa = _last_snapshot(uninterrupted)
-    nb, sb = _last_snapshot(fresh)
-    assert na == nb
-    for k in sa:
-        assert np.array_equal(sa[k], sb[k]), k
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):

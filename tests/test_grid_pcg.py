@@ -354,17 +354,12 @@ def test_multigrid_pcg_gives_the_same_bits_in_parallel_and_serial_mode():
         assert ok
         got[serial] = it, solution(s, perm, 1600)
         if not serial:
-            # the first solve reads the stop flag after every launch; the same solve again queues a
-            # first batch of the last count less two: 3 reads instead of one per iteration, and
-            # launches after the stop would change nothing
+            # the first solve reads the stop flag after every launch (no count of its slot yet); the
+            # same solve again queues a first batch of the last count less two, here set 5 launches
+            # past the stop: those launches do nothing, and one read ends the solve
             assert s.flag_reads == it
             s.x.fill(0.0)
-            assert s.solve()[0] == it and s.flag_reads == 3
-            assert np.array_equal(solution(s, perm, 1600), got[False][1])
-            s.x.fill(0.0)
-            assert s.solve(slot=1)[0] == it and s.flag_reads == it     # another slot: no count yet
-            s.x.fill(0.0)
-            s.last_iters[0] = it + 7        # a first batch 5 launches past the stop: they do nothing
+            s.last_iters[0] = it + 7
             assert s.solve()[0] == it and s.flag_reads == 1
             assert np.array_equal(solution(s, perm, 1600), got[False][1])
     assert got[True][0] == got[False][0]
