@@ -69,7 +69,7 @@ def case_difference(run_dir, spec):
     written before a setting existed matches when that setting is at its default."""
     from taichi_mps.case import case_to_toml
     from taichi_mps.case import parse_overrides
-    want = load_case(spec["case"], parse_overrides(spec["sets"]))     # checked before any run: it loads
+    want = load_case(spec["case"], parse_overrides(spec["sets"]))     # raises CaseError if it does not load
     try:
         have = load_case(Path(run_dir) / "case.toml")
     except (OSError, CaseError) as e:
@@ -100,14 +100,14 @@ def run_one(spec):
         try:
             diff = case_difference(run_dir, spec)
         except (OSError, CaseError) as e:
-            return dict(name=spec["name"], values=spec["values"], dir=str(run_dir), returncode=2, wall_time_s=0.0,
-                        status="failed", log=str(log_path), error=f"error: the sweep's case does not load: {e}")
-        if diff is not None:
+            diff, why = e, f"the sweep's case does not load: {e}"
+        else:
             # never overwrite a checkpointed run of another case: the user moves it or picks another --out
+            why = (f"{run_dir} holds a checkpoint of another case ({diff}); it is kept: move it away or choose "
+                   f"another --out to start this run afresh")
+        if diff is not None:
             return dict(name=spec["name"], values=spec["values"], dir=str(run_dir), returncode=2, wall_time_s=0.0,
-                        status="failed", log=str(log_path),
-                        error=f"error: {run_dir} holds a checkpoint of another case ({diff}); it is kept: move "
-                              f"it away or choose another --out to start this run afresh")
+                        status="failed", log=str(log_path), error=f"error: {why}")
         cmd = python_command("resume", run_dir, *common, python=py)    # continue an unfinished run
     else:
         cmd = python_command("run", spec["case"], "--out", run_dir, *common, python=py)

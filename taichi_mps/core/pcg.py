@@ -86,7 +86,6 @@ class PCG:
         self.s = ti.field(real, 8)
         self.iters = ti.field(ti.i32, ())
         self.last_iters = {}                 # slot -> its last solve's iterations (the parallel first batch)
-        self.slot = 0
         self.flag_reads = 0                  # host reads of the stop flag in the last solve (parallel mode)
         self.done = ti.field(ti.i32, ())
         self.residual = ti.field(real, ())
@@ -465,13 +464,12 @@ class PCG:
         """Solve A x = b from the current x (warm start). Returns (iterations, residual, converged).
         ``slot`` names the kind of solve (a step's first solve, its re-solve), whose last iteration
         count sizes the parallel mode's first batch of launches."""
-        self.slot = slot
         self.flag_reads = 0
         if self.has_mg and self.serial:
             self._solve_mg()
         elif self.has_mg:
             self._mg_init_parallel()
-            self._launch_until_done(self._mg_iterate_parallel, 1)
+            self._launch_until_done(self._mg_iterate_parallel, 1, slot)
             self._finish_parallel()
         elif self.ssor:
             self._solve_ssor()
@@ -479,10 +477,10 @@ class PCG:
             self._solve_serial()
         else:
             self._init_parallel()
-            self._launch_until_done(self._iterate_parallel, self.check_every)
-        return self.result()
+            self._launch_until_done(self._iterate_parallel, self.check_every, slot)
+        return self.result(slot)
 
-    def _launch_until_done(self, launch, per_launch):
+    def _launch_until_done(self, launch, per_launch, slot):
         """Parallel mode: queue the iteration kernel (per_launch iterations each) and read the stop
         flag first after as many iterations as the last solve of the same slot took less two
         (successive steps' counts differ by a few), then after every launch. A launch after the CG has stopped does
@@ -490,7 +488,7 @@ class PCG:
         launch. A launch that does nothing still costs its tasks' start-up (about a hundred a
         multigrid iteration), so the first batch stops short of the expected count rather than
         passing it."""
-        n = max(1, (self.last_iters.get(self.slot, 0) - 2) // per_launch)
+        n = max(1, (self.last_iters.get(slot, 0) - 2) // per_launch)
         while True:
             for _ in range(n):
                 launch()
@@ -499,8 +497,9 @@ class PCG:
                 return
             n = 1
 
-    def result(self):
+    def result(self, slot=0):
+        """(iterations, residual, converged) of the last solve, remembered as slot's count."""
         it = int(self.iters[None])
-        self.last_iters[self.slot] = it
+        self.last_iters[slot] = it
         res = float(self.residual[None])
         return it, res, res <= self.tol
