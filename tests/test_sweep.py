@@ -66,6 +66,17 @@ def test_rerun_skips_finished_runs(local_sweep):
     assert any("0 to do" in m for m in msgs)
 
 
+def test_a_finished_run_of_another_case_is_neither_reused_nor_overwritten(local_sweep):
+    # the same sweep with another model setting: the finished runs in --out are not its runs, so it
+    # stops before any work, naming the directory and the setting, and leaves them as they are
+    out, _ = local_sweep
+    before = (out / "dam.T=0" / "summary.json").stat().st_mtime_ns
+    with pytest.raises(CaseError, match=r"dam.T=0 holds a finished run of another case .*gamma"):
+        sweep(GRADUAL, parse_params(["dam.T=0,0.2"]), out, workers=2, end_time=0.05, no_frames=True,
+              fixed=TINY + ["model.gamma=0.002"], log=lambda *a: None)
+    assert (out / "dam.T=0" / "summary.json").stat().st_mtime_ns == before
+
+
 def test_a_failing_run_is_reported_and_the_others_go_on(tmp_path):
     # courant_target = 1e-9 with adaptive dt: no dt above dt_min meets it, so the run stops at once
     res = sweep(GRADUAL, parse_params(["time.courant_target=1e-9,0.1"]), tmp_path, workers=1, end_time=0.005,
