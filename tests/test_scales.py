@@ -76,18 +76,34 @@ def test_the_front_has_reached_a_wall_when_water_touches_it_at_any_height():
     assert not touches_wall(snap(clump(0.5, 0.0) + [[1 - 0.5 * l0, 0.3]]), l0, 2.1 * l0, 1.0)
 
 
-def test_a_kept_row_returns_only_for_its_own_case_text_and_overrides(tmp_path):
+def _resolved(H, aspect, res, sets=()):
+    from taichi_mps.case import case_to_toml, parse_overrides
+    return case_to_toml(case_from_dict(_apply(tomllib.loads(case_text(H, aspect, res)), parse_overrides(list(sets)))))
+
+
+def _apply(data, overrides):
+    from taichi_mps.case import apply_override
+    for k, v in overrides.items():
+        apply_override(data, k, v)
+    return data
+
+
+def test_a_kept_row_returns_only_for_its_own_resolved_case(tmp_path):
+    # the key is the case as it resolves, every default written out: the same case text under other
+    # overrides, or under other defaults of the model, is another case
     from taichi_mps.apps.scales import load_row, save_row
     H, aspect, res = 0.1, 0.5, 50
-    text = case_text(H, aspect, res)
+    key = _resolved(H, aspect, res, ["model.gamma=0.002"])
     row = dict(name=config_name(H, aspect, res), H=H, p_max=1.43, probe_rms=math.nan, passes=True)
-    save_row(tmp_path, row, text, ["model.gamma=0.002"])
+    save_row(tmp_path, row, key, ["model.gamma=0.002"])
     json.loads((tmp_path / "rows" / f"{row['name']}.json").read_text())      # strict JSON (no NaN)
-    back = load_row(tmp_path, row["name"], text, ["model.gamma=0.002"])
+    back = load_row(tmp_path, row["name"], key)
     assert back["p_max"] == 1.43 and back["passes"] is True and math.isnan(back["probe_rms"])
-    assert load_row(tmp_path, row["name"], text, []) is None                          # other overrides
-    assert load_row(tmp_path, row["name"], case_text(H, aspect, 100), ["model.gamma=0.002"]) is None
-    assert load_row(tmp_path, "H9_LH9_res9", text, []) is None                        # never measured
+    assert load_row(tmp_path, row["name"], _resolved(H, aspect, res)) is None                # other overrides
+    assert load_row(tmp_path, row["name"], _resolved(H, aspect, 100, ["model.gamma=0.002"])) is None
+    other_default = key.replace("entry_relaxation = 0.1", "entry_relaxation = 1.0")
+    assert other_default != key and load_row(tmp_path, row["name"], other_default) is None
+    assert load_row(tmp_path, "H9_LH9_res9", key) is None                                     # never measured
 
 
 def test_the_study_does_not_rerun_a_configuration_whose_row_is_kept(tmp_path, monkeypatch):
@@ -103,10 +119,20 @@ def test_the_study_does_not_rerun_a_configuration_whose_row_is_kept(tmp_path, mo
     row = dict(name=name, H=H, LH=aspect, H_l0=res, l0=H / res, n_fluid=1250, status="completed",
                t_end_star=8.0, t_reach_star=2.5, p_min=0.0, p_max=1.43, p_999=1.14, probe_min=0.06,
                probe_max=1.47, probe_rms=0.065, passes=True, wall_s=27.0, message="")
-    save_row(tmp_path / "out", row, case_text(H, aspect, res), [])
+    save_row(tmp_path / "out", row, _resolved(H, aspect, res), [])
     rows = run_scales(tmp_path / "runs", tmp_path / "out", only=[name], log=lambda m: None)
     assert [r["name"] for r in rows] == [name] and rows[0]["p_max"] == 1.43
-    assert "| 0.1 | 0.5 | 50 | 1250 | completed |" in (tmp_path / "out" / "SCALES.md").read_text()
+    md = (tmp_path / "out" / "SCALES.md").read_text()
+    assert "| 0.1 | 0.5 | 50 | 1250 | completed |" in md
+    # the table names every configuration not yet measured at these settings
+    others = [config_name(*c) for c in configurations() if config_name(*c) != name]
+    assert "Not yet run at these settings: " + ", ".join(others) + "." in md
+    # a row kept from a run of another configuration enters the table too, though --only names one
+    other = config_name(0.3, 2.0, 50)
+    save_row(tmp_path / "out", dict(row, name=other, H=0.3, LH=2.0), _resolved(0.3, 2.0, 50), [])
+    rows = run_scales(tmp_path / "runs", tmp_path / "out", only=[name], log=lambda m: None)
+    assert [r["name"] for r in rows] == [name, other]
+    assert other not in (tmp_path / "out" / "SCALES.md").read_text().split("Not yet run")[1]
     # with other overrides the kept row does not count: the run is due
     with pytest.raises(AssertionError, match="no run expected"):
         run_scales(tmp_path / "runs", tmp_path / "out", only=[name], sets=["model.gamma=0.002"], log=lambda m: None)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from taichi_mps.case import CaseError, case_to_toml, load_case, parse_overrides
 from taichi_mps.core.kinds import FLUID
 from taichi_mps.analysis.measures import surge_front, touches_wall
 from taichi_mps.io.files import atomic_write_text, load_summary
@@ -104,15 +105,15 @@ def measure(run_dir, H, aspect, res):
 
 
 def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True, log=print):
-    """Run (or resume) every configuration, then write scales.csv, SCALES.md and scales.png."""
-    from taichi_mps.apps.sweep import run_one
+    """Run (or resume) every configuration (or those named in ``only``), then write scales.csv,
+    SCALES.md and scales.png with every configuration measured at these settings so far: the ones
+    run now, and those with a result in ``runs_dir`` or a row kept in ``out_dir``."""
+    from taichi_mps.apps.sweep import case_difference, run_one
     runs_dir, out_dir = Path(runs_dir), Path(out_dir)
     (runs_dir / "cases").mkdir(parents=True, exist_ok=True)
     specs = []
     for H, a, r in configurations():
         name = config_name(H, a, r)
-        if only and name not in only:
-            continue
         cpath = runs_dir / "cases" / f"{name}.toml"
         text = case_text(H, a, r)
         if not cpath.is_file() or cpath.read_text() != text:
@@ -120,13 +121,23 @@ def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True
         t_end = T_END / math.sqrt(G / H)
         specs.append(dict(name=name, values=dict(H=H, LH=a, res=r), dir=str(runs_dir / name), case=str(cpath.resolve()),
                           threads=1, arch="cpu", no_frames=True, sets=list(sets),
-                          checkpoint_every=(t_end / 8 if checkpoint else None), cfg=(H, a, r)))
-    # done: a result in the runs directory, or a row kept in the output from the same case and overrides
+                          checkpoint_every=(t_end / 8 if checkpoint else None), cfg=(H, a, r),
+                          selected=not only or name in only))
+    # every run's case as it resolves (each default written out), so that a row or a result of other
+    # settings, or of other defaults, is never taken for this one
+    for sp in specs:
+        sp["resolved"] = case_to_toml(load_case(sp["case"], parse_overrides(sp["sets"])))
+        if (runs_dir / f"{sp['name']}.result.json").is_file() and (Path(sp["dir"]) / "case.toml").is_file():
+            diff = case_difference(sp["dir"], sp)
+            if diff is not None:
+                raise CaseError(f"{sp['dir']} holds a run of another case ({diff}); it is kept: move it (and "
+                                f"{sp['name']}.result.json) away or choose another --runs")
+    # done: a result in the runs directory, or a row kept in the output from the same resolved case
     # (its run directory may be gone; delete rows/NAME.json to run it again)
     done = {sp["name"]: sp for sp in specs if (runs_dir / f"{sp['name']}.result.json").is_file()
-            or load_row(out_dir, sp["name"], case_text(*sp["cfg"]), sets) is not None}
-    todo = [sp for sp in specs if sp["name"] not in done]
-    log(f"scale matrix: {len(specs)} runs, {len(todo)} to run")
+            or load_row(out_dir, sp["name"], sp["resolved"]) is not None}
+    todo = [sp for sp in specs if sp["selected"] and sp["name"] not in done]
+    log(f"scale matrix: {sum(sp['selected'] for sp in specs)} runs, {len(todo)} to run")
     for sp, res in each_completed(run_one, todo, workers=workers):
         # a run that ended (to its end, or stopped by a guard) is a result; one that was killed from
         # outside left a 'running' summary and its checkpoint, and resumes next time
@@ -134,18 +145,20 @@ def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True
         if summ.is_file() and json.loads(summ.read_text()).get("status") in ("completed", "failed"):
             atomic_write_text(runs_dir / f"{sp['name']}.result.json", json.dumps(res, indent=2))
         log(f"  {sp['name']}: {res['status']} in {res['wall_time_s']:.0f} s")
-    rows = []
+    rows, missing = [], []
     for sp in specs:
         if (runs_dir / f"{sp['name']}.result.json").is_file():
             row = measure(sp["dir"], *sp["cfg"])
-            save_row(out_dir, row, case_text(*sp["cfg"]), sets)
+            save_row(out_dir, row, sp["resolved"], sets)
             rows.append(row)
         else:
-            kept = load_row(out_dir, sp["name"], case_text(*sp["cfg"]), sets)
+            kept = load_row(out_dir, sp["name"], sp["resolved"])
             if kept is not None:
                 log(f"  {sp['name']}: its run directory is gone; the row measured from it is kept")
                 rows.append(kept)
-    write_scales(rows, out_dir, sets)
+            else:
+                missing.append(sp["name"])
+    write_scales(rows, out_dir, sets, missing)
     return rows
 
 
@@ -153,23 +166,24 @@ def _row_path(out_dir, name):
     return Path(out_dir) / "rows" / f"{name}.json"
 
 
-def save_row(out_dir, row, text, sets):
-    """Keep one run's measured row in the study's output (rows/NAME.json), with the case text and the
-    overrides it was run with, so the table can be remade after the (large) run directory is gone."""
+def save_row(out_dir, row, resolved, sets):
+    """Keep one run's measured row in the study's output (rows/NAME.json), with the case it ran as
+    resolved (every default written out) and the overrides given, so the table can be remade after
+    the (large) run directory is gone."""
     path = _row_path(out_dir, row["name"])
     path.parent.mkdir(parents=True, exist_ok=True)
     clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
-    atomic_write_text(path, json.dumps(dict(row=clean, case=text, sets=list(sets)), indent=1))
+    atomic_write_text(path, json.dumps(dict(row=clean, resolved=resolved, sets=list(sets)), indent=1))
 
 
-def load_row(out_dir, name, text, sets):
-    """The kept row of a configuration, or None unless it was measured from this very case text and
-    these overrides (a row of other settings never enters the table)."""
+def load_row(out_dir, name, resolved):
+    """The kept row of a configuration, or None unless it was measured from this very resolved case
+    (a row of other settings or of other defaults never enters the table)."""
     path = _row_path(out_dir, name)
     if not path.is_file():
         return None
     rec = json.loads(path.read_text())
-    if rec.get("case") != text or rec.get("sets") != list(sets):
+    if rec.get("resolved") != resolved:
         return None
     return {k: (math.nan if v is None else v) for k, v in rec["row"].items()}
 
@@ -178,7 +192,7 @@ def _f(v, nd=2):
     return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{nd}f}"
 
 
-def write_scales(rows, out, sets=()):
+def write_scales(rows, out, sets=(), missing=()):
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cols = ["name", "H", "LH", "H_l0", "l0", "n_fluid", "status", "t_end_star", "t_reach_star", "p_min", "p_max",
@@ -207,7 +221,10 @@ def write_scales(rows, out, sets=()):
                  f"{_f(r['probe_min'])} … {_f(r['probe_max'])} | "
                  f"{_f(r['probe_rms'], 3)} | {'yes' if r['passes'] else 'no'} |")
     n_ok = sum(r["passes"] for r in rows)
-    L += ["", f"{n_ok} of {len(rows)} runs pass every bar.", ""]
+    L += ["", f"{n_ok} of {len(rows)} runs pass every bar."]
+    if missing:
+        L += ["", "Not yet run at these settings: " + ", ".join(missing) + "."]
+    L.append("")
     atomic_write_text(out / "SCALES.md", "\n".join(L))
     if rows:
         _plot(rows, out / "scales.png")
