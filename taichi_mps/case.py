@@ -147,12 +147,14 @@ class Model:
                                             "of the corrected velocity at the corrected positions of the last step: a "
                                             "step removes the fraction beta of what the last one left and all that "
                                             "arises since; 1 = eq. 7 as written (div u*)")
-    entry_relaxation: float = _opt(1.0, lo=0.0, hi=1.0, lo_open=True,
+    entry_relaxation: float = _opt(0.1, lo=0.0, hi=1.0, lo_open=True,
                                    doc="beta_e: a fluid particle that leaves the free surface (P = 0 the step "
                                        "before, a pressure unknown now) removes only the fraction beta_e of the "
                                        "divergence it carries in, which no equation held while it was a "
                                        "Dirichlet particle, and the fraction beta_e of what is left in each step "
-                                       "after; all divergence arising since is removed at once (1 = off)")
+                                       "after; all divergence arising since is removed at once (1 = off). It acts "
+                                       "with free_surface = 'flag' only: with 'spp' every fluid particle is an "
+                                       "unknown, so none enters the unknowns")
     negative_pressure: str = _opt("zero", choices=("clip", "zero"),
                                   doc="'clip': negative pressures of the PPE solution are clipped to 0 in the "
                                       "gradient (the paper's); 'zero': unknowns whose solved P < 0 are set to P = 0 "
@@ -191,9 +193,9 @@ class Model:
                                      "pressure gradient from the last step's pressures: the zero of the pressure "
                                      "then lies half a spacing above the surface particle, at the water's surface")
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
-    collision_distance: float = _opt(0.5, lo=0.0, hi=1.0, doc="collision distance [l0]")
+    collision_distance: float = _opt(0.8, lo=0.0, hi=1.0, doc="collision distance [l0]")
     restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")
-    collision_stage: str = _opt("corrector", choices=("corrector", "predictor"),
+    collision_stage: str = _opt("predictor", choices=("corrector", "predictor"),
                                 doc="when the pair collisions act: 'corrector' = on the corrected velocity, after "
                                     "the pressure solve; 'predictor' = on u* at r*, before it, so the PPE does not "
                                     "answer a close pair's approach with a one-step pressure")
@@ -302,6 +304,12 @@ class Case:
     def acoustic_length(self) -> float:
         """The bulk viscosity's length l = model.acoustic_damping H [m] (zeta = rho c l)."""
         return self.model.acoustic_damping * self.water_height
+
+    @property
+    def entry_relaxation(self) -> float:
+        """beta_e as the solver applies it: model.entry_relaxation with free_surface = 'flag'; 1 (off) with
+        'spp', where every fluid particle is a pressure unknown and none leaves a P = 0 surface."""
+        return self.model.entry_relaxation if self.model.free_surface == "flag" else 1.0
 
     @property
     def dam_face_x(self) -> float:
@@ -485,10 +493,6 @@ def _check_geometry(case: Case) -> None:
                         f"model.surface_n_high = {case.model.surface_n_high}")
     if case.model.re_n > case.model.re_lap:
         raise CaseError(f"model.re_n = {case.model.re_n}: expected <= model.re_lap = {case.model.re_lap}")
-    if case.model.entry_relaxation < 1.0 and case.model.free_surface == "spp":
-        raise CaseError(f"model.entry_relaxation = {case.model.entry_relaxation}: expected 1 with "
-                        f"model.free_surface = 'spp' (every fluid particle is solved for there, so none leaves a "
-                        f"P = 0 surface); it acts with free_surface = 'flag'")
     names = [p.name for p in case.probes]
     for i, p in enumerate(case.probes):
         if not p.name:

@@ -47,8 +47,6 @@ BAD = [
     ("probe missing name", lambda s: s.replace('name = "P1"\n', ""), ["probes[0].name", "missing"]),
     ("not toml", lambda s: s + "\n[[[", ["not valid TOML"]),
     ("precision", lambda s: s.replace("[time]", "[solver]\nprecision = \"f16\"\n\n[time]"), ["solver.precision", "'f16'"]),
-    ("entry relaxation with spp", lambda s: s.replace("[time]", "[model]\nentry_relaxation = 0.1\nfree_surface = \"spp\"\n\n[time]"),
-     ["model.entry_relaxation", "0.1", "free_surface = 'spp'"]),
     ("entry relaxation 0", lambda s: s.replace("[time]", "[model]\nentry_relaxation = 0.0\n\n[time]"),
      ["model.entry_relaxation", "0.0", "expected > 0"]),
 ]

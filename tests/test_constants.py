@@ -36,6 +36,17 @@ def test_constants_of_the_default_2d_case_equal_hand_values():
     assert k.grad_sqrt and k.zero_negative and k.density_interior and k.av_fluid_only
     assert not (k.gradient_min or k.gradient_corrected or k.surface_mirror or k.spp or k.has_dam)
     assert k.n_low == pytest.approx(0.8 * n0, rel=1e-14) and k.n_high == pytest.approx(0.97 * n0, rel=1e-14)
+    # the pressure model's defaults: entering particles relaxed at beta_e = 0.1, collisions on u* at 0.8 l0
+    assert k.entry_relax == 0.1 and k.collide_early and k.col_dist == pytest.approx(0.8 * l0, rel=1e-15)
+
+
+def test_entry_relaxation_is_off_where_every_fluid_particle_is_an_unknown():
+    # with the space potential particle no fluid particle is a P = 0 particle, so none enters the unknowns
+    # and the relaxation has nothing to act on: the solver gets beta_e = 1 (and compiles none of it)
+    spp = Constants.of(block_case((0, 0), (0.1, 0.1), l0=0.01, model__free_surface="spp",
+                                  model__entry_relaxation=0.3))
+    flag = Constants.of(block_case((0, 0), (0.1, 0.1), l0=0.01, model__entry_relaxation=0.3))
+    assert spp.entry_relax == 1.0 and flag.entry_relax == 0.3
 
 
 def test_options_reach_the_constants():

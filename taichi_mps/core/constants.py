@@ -110,7 +110,7 @@ class Constants:
             density_compression_only=m.density_source == "compression",
             density_interior=m.density_source == "interior",
             wall_bulk=m.wall_unknowns == "bulk",
-            div_relax=m.divergence_relaxation, entry_relax=m.entry_relaxation,
+            div_relax=m.divergence_relaxation, entry_relax=case.entry_relaxation,
             c_sound=case.sound_speed, acoustic_len=case.acoustic_length, density_memory=m.density_memory,
             zero_negative=m.negative_pressure == "zero", spp=m.free_surface == "spp",
             spp_weight=m.spp_weight,
