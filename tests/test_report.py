@@ -64,8 +64,12 @@ def test_summary_rows_are_the_run_summaries(tiny_report):
 def test_report_is_remade_identically(tiny_report, tmp_path):
     runs, out, files = tiny_report
     make_report(runs, tmp_path)
+    # the same bits, but for the folder the report names as its own --out
     for f in ("summary.csv", "REPORT.md"):
-        assert (tmp_path / f).read_text() == (out / f).read_text()
+        assert (tmp_path / f).read_text().replace(str(tmp_path), str(out)) == (out / f).read_text()
+    # the REPORT's own command names the sweep it was made from and its withdrawal times
+    md = (out / "REPORT.md").read_text()
+    assert f"--param dam.T=0,0.2 --out {runs} --workers 2\ntaichi-mps report {runs} --out {out}\n" in md
 
 
 def test_first_impact_is_the_largest_filtered_value_within_the_window_after_arrival():

@@ -391,7 +391,9 @@ def make_report(sweep_dir: Path, out: Path, ensemble: Path | None = None):
     _save(fig, out / "slap_floor_probes.png")
     files.append("slap_floor_probes.png")
 
-    (out / "REPORT.md").write_text(_report_md(runs, rows, done, by_T, (a, b, r2), (ag, bg, r2g), files, ens))
+    made = dict(sweep=str(sweep_dir), out=str(out), ensemble=None if ensemble is None else str(ensemble),
+                T=",".join(f"{r.T:g}" for r in runs))
+    (out / "REPORT.md").write_text(_report_md(runs, rows, done, by_T, (a, b, r2), (ag, bg, r2g), files, ens, made))
     files.append("REPORT.md")
     return files
 
@@ -408,7 +410,7 @@ def _verdict(ok, pending):
     return "reproduced" if ok else "not reproduced"
 
 
-def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None):
+def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None, made=None):
     a, b, r2 = fit_all
     ag, bg, r2g = fit_grad
     Ts = [m["T"] for m in done_rows]
@@ -525,9 +527,11 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None):
     L.append("## Discussion\n")
     L.append(_discussion(rows, by_T, peak, floor))
     L.append("\n## How this was made\n")
-    L.append("```\ntaichi-mps sweep cases/gradual_dam_2d.toml --param dam.T=0,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9 "
-             "--out runs/gradual_2d --workers 2\ntaichi-mps report runs/gradual_2d --out renders/gradual_dam_2d"
-             + (" --ensemble runs/ensemble" if ens is not None else "") + "\n```\n")
+    made = made or dict(sweep="runs/gradual_2d", out="renders/gradual_dam_2d", ensemble=None,
+                        T="0,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9")
+    L.append(f"```\ntaichi-mps sweep cases/gradual_dam_2d.toml --param dam.T={made['T']} "
+             f"--out {made['sweep']} --workers 2\ntaichi-mps report {made['sweep']} --out {made['out']}"
+             + (f" --ensemble {made['ensemble']}" if made["ensemble"] is not None else "") + "\n```\n")
     if ens is not None:
         L.append("The ensemble directory is made by `taichi-mps ensemble` (the commands are in docs/pressure.md, "
                  "Ensembles at l0 = 0.002).\n")
