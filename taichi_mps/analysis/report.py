@@ -410,7 +410,7 @@ def _verdict(ok, pending):
     return "reproduced" if ok else "not reproduced"
 
 
-def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None, made=None):
+def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens, made):
     a, b, r2 = fit_all
     ag, bg, r2g = fit_grad
     Ts = [m["T"] for m in done_rows]
@@ -527,8 +527,6 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens=None, 
     L.append("## Discussion\n")
     L.append(_discussion(rows, by_T, peak, floor))
     L.append("\n## How this was made\n")
-    made = made or dict(sweep="runs/gradual_2d", out="renders/gradual_dam_2d", ensemble=None,
-                        T="0,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9")
     L.append(f"```\ntaichi-mps sweep cases/gradual_dam_2d.toml --param dam.T={made['T']} "
              f"--out {made['sweep']} --workers 2\ntaichi-mps report {made['sweep']} --out {made['out']}"
              + (f" --ensemble {made['ensemble']}" if made["ensemble"] is not None else "") + "\n```\n")

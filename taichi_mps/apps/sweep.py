@@ -137,14 +137,13 @@ def sweep(case_path, params, out, *, workers=1, scheduler=None, threads=1, arch=
     runs = plan(case_path, params, out, fixed)
     out.mkdir(parents=True, exist_ok=True)
     todo, results = [], []
-    for r in runs:
-        spec = dict(r, case=str(Path(case_path).resolve()))
-        if is_finished(r["dir"]) and (diff := case_difference(r["dir"], spec)) is not None:
-            # a finished run of another case (other settings, or older defaults) is neither reused nor overwritten
-            raise CaseError(f"{r['dir']} holds a finished run of another case ({diff}); it is kept: move it away "
-                            f"or choose another --out")
-    for r in runs:
+    for r in runs:       # nothing runs before this loop ends, so a refusal below comes before any work
         if is_finished(r["dir"]):
+            diff = case_difference(r["dir"], dict(r, case=str(Path(case_path).resolve())))
+            if diff is not None:
+                # a finished run of another case (other settings, or older defaults) is neither reused nor overwritten
+                raise CaseError(f"{r['dir']} holds a finished run of another case ({diff}); it is kept: move it "
+                                f"away or choose another --out")
             log(f"skip {r['name']}: finished")
             results.append(dict(name=r["name"], values=r["values"], dir=r["dir"], status="completed",
                                 returncode=0, skipped=True))
