@@ -47,13 +47,15 @@ def test_accuracy_outputs_from_synthetic_results(tmp_path):
             _row("hydrostatic", 0.008, "f64", 1e-8, 9.0, floor_p_err=0.0026, p_noise=0.04),
             dict(scene="hydrostatic", l0=0.004, precision="f64", tol=1e-8, status="stopped",
                  message="NaN or Inf at step 3", wall_s=1.0)]
-    study.write_accuracy(rows, tmp_path, workers=2)
+    study.write_accuracy(rows, tmp_path, workers=2, runs_dir=tmp_path / "runs_here")
     csv = (tmp_path / "accuracy.csv").read_text().splitlines()
     assert csv[0].startswith("scene,l0,precision,tol,status")
     assert len(csv) == 4 and any("0.0026" in line for line in csv)
     md = (tmp_path / "ACCURACY.md").read_text()
     assert "12.0 % / 17.0 %" in md and "0.26 %" in md and "stopped: NaN or Inf at step 3" in md
     assert "**l0 = 0.008**" in md and (tmp_path / "accuracy.png").stat().st_size > 10_000
+    # the header names the folders it was made from, not fixed ones
+    assert f"--out {tmp_path} --runs {tmp_path / 'runs_here'}`" in md
 
 
 def test_still_tank_measure_reports_its_window_mean_against_rho_g_h():
@@ -127,6 +129,7 @@ def test_stability_study_classifies_outcomes(tmp_path, monkeypatch):
     assert by["nu_stiff_adaptive"]["steps"] == pytest.approx(0.02 / (0.5 * 0.02 ** 2 / (4 * 0.5)), abs=2)
     md = (tmp_path / "out" / "STABILITY.md").read_text()
     assert "| nu_stiff | stiff nu | stopped |" in md and (tmp_path / "out" / "stability.png").is_file()
+    assert f"--out {tmp_path / 'out'} --runs {tmp_path / 'runs'}`" in md
     # a rerun reuses the finished cases
     again = study.run_stability(CASES, tmp_path / "runs", tmp_path / "out", workers=1,
                                 log=lambda m: None)

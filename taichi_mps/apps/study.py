@@ -157,7 +157,7 @@ def run_accuracy(cases_dir, data_dir, runs_dir, out_dir, workers=1, configs=None
                 + (f" ({r['message']})" if r.get("message") else ""))
     results = [json.loads((runs_dir / f"{config_name(*c)}.json").read_text()) for c in configs
                if (runs_dir / f"{config_name(*c)}.json").is_file()]
-    return write_accuracy(results, Path(out_dir), workers)
+    return write_accuracy(results, Path(out_dir), workers, runs_dir)
 
 
 # ---------------------------------------------------------------------------------- outputs
@@ -228,7 +228,7 @@ def _row_md(r):
     return "| " + " | ".join(cells) + " |"
 
 
-def write_accuracy(results, out, workers):
+def write_accuracy(results, out, workers, runs_dir="runs/accuracy"):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -268,8 +268,9 @@ def write_accuracy(results, out, workers):
     plt.close(fig)
 
     L = ["# Accuracy against run time", "",
-         "Made by `taichi-mps study accuracy --out renders/accuracy` (runs in `runs/accuracy`). Each configuration "
-         f"ran in its own process on 1 thread, {workers} at a time. The dam break is "
+         f"Made by `taichi-mps study accuracy --out {out} --runs {runs_dir}`. Each configuration "
+         f"ran in its own process on 1 thread ({workers} at a time in the last call; a run's time is that of the "
+         "call that made it, so runs made beside other jobs read slower). The dam break is "
          "`cases/dam_break_2d.toml` with adaptive dt; the still tank is `cases/hydrostatic_2d.toml` run to "
          f"{HYDRO_END:g} s, its floor pressure averaged over the last {NOISE_WINDOW:g} s. f32 runs only with "
          f"CG tolerances >= {F32_MIN_TOL:g} (f32 cannot reach a smaller relative residual). Errors are relative; "
@@ -554,7 +555,7 @@ def run_stability(cases_dir, runs_dir, out_dir, workers=2, only=None, log=print)
         done[r["name"]] = r
         log(f"  {r['name']}: {r['status']} in {r['wall_time_s']:.0f} s")
     rows = [stability_row(runs_dir / sp["name"], sp["name"], sp["what"], done[sp["name"]]) for sp in specs]
-    write_stability(rows, out_dir)
+    write_stability(rows, out_dir, runs_dir)
     return rows
 
 
@@ -575,7 +576,7 @@ def stability_label(name):
     return words[key].format(value) if key in words else name
 
 
-def write_stability(rows, out):
+def write_stability(rows, out, runs_dir="runs/stability"):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -586,7 +587,7 @@ def write_stability(rows, out):
     atomic_write_text(out / "stability.csv", "\n".join([",".join(cols)] + [
         ",".join(_fmt(r.get(k)).replace(",", ";") for k in cols) for r in rows]) + "\n")
     L = ["# Stability: stiff and extreme cases", "",
-         "Made by `taichi-mps study stability --out renders/stability` (runs in `runs/stability`), each case a "
+         f"Made by `taichi-mps study stability --out {out} --runs {runs_dir}`, each case a "
          "`taichi-mps run` on 1 thread. Outcome: *stable* (ran to its end), *stopped* (the run or the case check "
          "stopped it with the message shown), *diverged* (NaN or Inf, stopped and named), *unstable* (water at "
          f"rest that ran to its end moving faster than {REST_SPEED} m/s). Volume error: the "
