@@ -167,6 +167,11 @@ class Model:
                                    doc="quasi-compressibility's bulk viscosity zeta = rho c l, l = this x H: the "
                                        "corrector's pressure is P + zeta (P - P^n)/(rho c^2 dt), which damps the "
                                        "sound waves of the reservoir (0 = none)")
+    bulk_relaxation: float = _opt(0.0, lo=0.0, hi=100.0,
+                                  doc="quasi-compressibility: the bulk viscous stress s = Q - P relaxes towards "
+                                      "zeta (-div u) over tau = this x l/c instead of taking it at once (a Maxwell "
+                                      "element: a viscosity for slow changes, a stiffness of at most the step's own "
+                                      "P^(n+1) - P^n / this for a one-step jump); 0 = at once (s = kappa (P^(n+1) - P^n))")
     density_memory: bool = _opt(True,
                                 doc="quasi-compressibility: whether the equation-of-state pressure P^n keeps the density "
                                     "term's share of each step's solution (true: P^(n+1) = (Q + kappa P^n)/(1 + kappa), "

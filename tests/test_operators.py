@@ -554,6 +554,33 @@ def test_quasi_compressible_step_updates_the_equation_of_state_pressure(precisio
     assert rows.sum() > 300
 
 
+def test_relaxed_bulk_stress_follows_its_two_step_recursion():
+    """model.bulk_relaxation = m > 0: the bulk viscous stress s = Q - P relaxes over m l/c. With
+    kappa = l/(c dt), b = m kappa/(1 + m kappa) and g = 1 + kappa/(1 + m kappa), each step has
+    P^(n+1) = P^n + (Q - P^n - b s^n)/g and s^(n+1) = Q - P^(n+1) on every pressure unknown, and
+    P = Q, s = 0 elsewhere. Checked over two steps from s^0 = 0 (f64: 1e-10 of the largest P, the
+    round-off of a few sums of pressures of 2 kPa)."""
+    m = 0.5
+    s = MPSSolver(block_case([0.1, 0.0], [0.3, 0.2], l0=0.01, model__sound_speed_factor=10.0,
+                             model__acoustic_damping=0.3, model__bulk_relaxation=m, solver__cg_tol=1e-10))
+    c = 10.0 * np.sqrt(2 * 9.81 * 0.2)
+    pn, sn = s.p_th.to_numpy().copy(), np.zeros(s.n)
+    scale = np.abs(pn).max()
+    for _ in range(2):
+        s.step()
+        kap = 0.3 * 0.2 / (c * s.last["dt"])
+        b, g = m * kap / (1 + m * kap), 1 + kap / (1 + m * kap)
+        rows = s.row_of.to_numpy() >= 0
+        q, pth, visc = s.p.to_numpy(), s.p_th.to_numpy(), s.p_visc.to_numpy()
+        want = pn + (q - pn - b * sn) / g
+        np.testing.assert_allclose(pth[rows], want[rows], rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(visc[rows], (q - want)[rows], rtol=0, atol=1e-10 * scale)
+        assert np.all(pth[~rows] == q[~rows]) and np.all(visc[~rows] == 0.0)
+        assert rows.sum() > 300
+        pn, sn = pth.copy(), visc.copy()
+    assert np.abs(sn).max() > 0.0                      # the second step did carry a stress
+
+
 @pytest.mark.parametrize("precision,rtol", [("f64", 1e-9), ("f32", 2e-3)])
 def test_density_memory_off_leaves_the_density_term_out_of_the_equation_of_state(precision, rtol):
     """model.density_memory = false: the same rows and the same solution Q as with memory, but

@@ -128,7 +128,7 @@ class Runner:
         n_pr = max(1, len(self.probes))
         atomic_savez(self.out / CHECKPOINT, meta=np.array(json.dumps(meta)),
                      x=s.x.to_numpy(), v=s.v.to_numpy(), p=s.p.to_numpy(), active=s.active.to_numpy(),
-                     div_left=s.div_left.to_numpy(), p_th=s.p_th.to_numpy(),
+                     div_left=s.div_left.to_numpy(), p_th=s.p_th.to_numpy(), p_visc=s.p_visc.to_numpy(),
                      was_free=s.was_free.to_numpy(), div_carry=s.div_carry.to_numpy(),
                      stats=s.stats.to_numpy(), order=s.order.to_numpy(), **s.neighbour_state(),
                      rec_t=np.array(self.rec_t, float),
@@ -152,6 +152,8 @@ class Runner:
             s.div_left.from_numpy(z["div_left"].astype(s.np_real))
         if "p_th" in z:
             s.p_th.from_numpy(z["p_th"].astype(s.np_real))
+        if "p_visc" in z and z["p_visc"].shape == s.p_visc.shape:
+            s.p_visc.from_numpy(z["p_visc"].astype(s.np_real))
         if "was_free" in z and z["was_free"].shape == s.was_free.shape:
             s.was_free.from_numpy(z["was_free"])
             s.div_carry.from_numpy(z["div_carry"].astype(s.np_real))

@@ -52,6 +52,7 @@ class Constants:
     entry_relax: float       # beta_e: the divergence carried in from the free surface
     c_sound: float           # quasi-compressibility's c (0: incompressible)
     acoustic_len: float      # its damping length l
+    bulk_relax: float        # m: the bulk viscous stress relaxes over m l/c (0: at once)
     density_memory: bool     # P^n keeps the density term's share of the solution
     zero_negative: bool      # negative_pressure = 'zero'
     spp: bool                # free_surface = 'spp'
@@ -112,6 +113,7 @@ class Constants:
             wall_bulk=m.wall_unknowns == "bulk",
             div_relax=m.divergence_relaxation, entry_relax=case.entry_relaxation,
             c_sound=case.sound_speed, acoustic_len=case.acoustic_length, density_memory=m.density_memory,
+            bulk_relax=m.bulk_relaxation if case.sound_speed > 0.0 else 0.0,
             zero_negative=m.negative_pressure == "zero", spp=m.free_surface == "spp",
             spp_weight=m.spp_weight,
             n_low=m.surface_n_low * n0, n_high=m.surface_n_high * n0, alpha=m.surface_alpha,

@@ -122,6 +122,8 @@ class MPSSolver:
         # model.surface_pressure = 'lagged': the Dirichlet value of each free-surface fluid particle
         self.p_surf = ti.field(real, N if self.const.surface_lagged else 1)
         self.p_th = ti.field(real, N)         # quasi-compressible: the pressure P^n of the equation of state
+        # model.bulk_relaxation > 0: the bulk viscous stress s^n = Q^n - P^n each particle carries
+        self.p_visc = ti.field(real, N if self.const.bulk_relax > 0.0 else 1)
         # the density term's share gamma (dt div u* + dn/n0) of the row's source: used only when the
         # equation of state does not remember it (model.density_memory = false)
         self.p_dens = ti.field(real, 1 if self.const.density_memory else N)
@@ -546,9 +548,10 @@ class MPSSolver:
             if ti.static(self.const.c_sound > 0.0):
                 # quasi-compressibility: (Q - P^n)/((1 + kappa) (c dt)^2) joins the sign-flipped row,
                 # Q = P + kappa (P - P^n) the corrector's pressure, kappa = l/(c dt) its bulk viscosity
-                kc = 1.0 / ((1.0 + self._kappa(dt)) * self.const.c_sound * self.const.c_sound * dt * dt)
+                gain, ref = self._bulk_terms(i, dt)
+                kc = 1.0 / (gain * self.const.c_sound * self.const.c_sound * dt * dt)
                 self.pcg.diag[r] += kc
-                self.pcg.b[r] += kc * self.p_th[i]
+                self.pcg.b[r] += kc * ref
             if isolated:
                 self.pcg.diag[r] = 1.0
                 self.pcg.b[r] = 0.0
@@ -679,13 +682,36 @@ class MPSSolver:
                 if ti.static(self.const.surface_lagged):
                     self.p[i] = self.p_surf[i]
             if ti.static(self.const.c_sound > 0.0):
-                kap = self._kappa(dt)
-                self.p_th[i] = (self.p[i] + kap * self.p_th[i]) / (1.0 + kap) if r >= 0 else self.p[i]
+                if ti.static(self.const.bulk_relax > 0.0):
+                    gain, ref = self._bulk_terms(i, dt)
+                    self.p_th[i] = self.p_th[i] + (self.p[i] - ref) / gain if r >= 0 else self.p[i]
+                    self.p_visc[i] = self.p[i] - self.p_th[i]
+                else:
+                    kap = self._kappa(dt)
+                    self.p_th[i] = (self.p[i] + kap * self.p_th[i]) / (1.0 + kap) if r >= 0 else self.p[i]
                 if ti.static(not self.const.density_memory):
                     # P^(n+1) - P^n = -rho c^2 dt div u^(n+1): the row's density term, whose share of
                     # (Q - P^n)/(1 + kappa) is rho c^2 gamma (dt div u* + dn/n0), is not remembered
                     if r >= 0:
                         self.p_th[i] -= rho * self.const.c_sound * self.const.c_sound * self.p_dens[i]
+
+    @ti.func
+    def _bulk_terms(self, i, dt):
+        """(g, Q_ref) of the quasi-compressible row (Q - Q_ref)/(g (c dt)^2), Q = Q_ref + g (P^(n+1) - P^n).
+
+        At once (model.bulk_relaxation = 0): Q = P^(n+1) + kappa (P^(n+1) - P^n), so g = 1 + kappa and
+        Q_ref = P^n. Relaxed over tau = m l/c: s^(n+1) = (s^n + (dt/tau) kappa dP)/(1 + dt/tau), dt/tau =
+        1/(m kappa), i.e. s^(n+1) = b (s^n + dP/m) with b = m kappa/(1 + m kappa); so Q = P^n + b s^n + (1 + b/m) dP:
+        g = 1 + kappa/(1 + m kappa), Q_ref = P^n + b s^n. A steady rate gives s = kappa dP (the viscosity); a
+        one-step jump dP gives s = b dP/m <= dP/m."""
+        kap = self._kappa(dt)
+        gain = 1.0 + kap
+        ref = self.p_th[i]
+        if ti.static(self.const.bulk_relax > 0.0):
+            mk = self.const.bulk_relax * kap
+            gain = 1.0 + kap / (1.0 + mk)
+            ref += mk / (1.0 + mk) * self.p_visc[i]
+        return gain, ref
 
     @ti.func
     def _kappa(self, dt):
