@@ -685,7 +685,6 @@ class MPSSolver:
                 if ti.static(self.const.bulk_relax > 0.0):
                     gain, ref = self._bulk_terms(i, dt)
                     self.p_th[i] = self.p_th[i] + (self.p[i] - ref) / gain if r >= 0 else self.p[i]
-                    self.p_visc[i] = self.p[i] - self.p_th[i]
                 else:
                     kap = self._kappa(dt)
                     self.p_th[i] = (self.p[i] + kap * self.p_th[i]) / (1.0 + kap) if r >= 0 else self.p[i]
@@ -694,6 +693,8 @@ class MPSSolver:
                     # (Q - P^n)/(1 + kappa) is rho c^2 gamma (dt div u* + dn/n0), is not remembered
                     if r >= 0:
                         self.p_th[i] -= rho * self.const.c_sound * self.const.c_sound * self.p_dens[i]
+                if ti.static(self.const.bulk_relax > 0.0):
+                    self.p_visc[i] = self.p[i] - self.p_th[i]      # s^(n+1) = Q - P^(n+1)
 
     @ti.func
     def _bulk_terms(self, i, dt):
