@@ -119,6 +119,16 @@ def test_report_takes_fig8_from_the_ensemble_means(tiny_report, tmp_path):
     md = (out / "REPORT.md").read_text()
     assert "| 0.6 | 2 | 0.5100 |" in md
     assert "to 0.510 s at T = 0.6" in md
+    # the gradual leader's margin over the runner-up, in standard errors of the difference:
+    # 850 - 730 Pa over sqrt(50^2/3 + 42.4^2/2) = 41.6 Pa is 2.9
+    assert "120 Pa above T = 0.6 s (730 Pa), 2.9 standard errors of the difference | not reproduced |" in md
+    # a leader at T = 0.3 s by 20 Pa over sqrt(14.1^2/2 + 50^2/3) = 30.6 Pa (0.7) is not resolved
+    with open(ens / "ensemble.csv", "a") as f:
+        f.write("0.3,0,completed,0.4,860\n0.3,1,completed,0.42,880\n")
+    make_report(runs, out, ensemble=ens)
+    md = (out / "REPORT.md").read_text()
+    assert ("20 Pa above T = 0.2 s (850 Pa), 0.7 standard errors of the difference | reproduced by the means, "
+            "but not resolved (under 2 standard errors) |") in md
 
 
 def test_report_of_a_missing_directory_is_a_clear_error(tmp_path, capsys):

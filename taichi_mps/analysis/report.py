@@ -518,8 +518,19 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens, made)
         falls = all(grad[after[k + 1]] < grad[after[k]] for k in range(len(after) - 1))
         L.append(f"| Fig. 8b: peak P1 pressure largest for the instantaneous break | largest at T = {top:g} s "
                  f"({peak[top]:.0f} Pa; instantaneous {peak[0.0]:.0f} Pa) (`fig8b_peak_p1.png`) | {_yes(top == 0.0)} |")
-        L.append(f"| Fig. 8b: among gradual breaks the peak is at T = 0.3 s | at T = {gtop:g} s ({grad[gtop]:.0f} Pa) "
-                 f"| {_yes(abs(gtop - 0.3) < 1e-9)} |")
+        lead, verdict = "", _yes(abs(gtop - 0.3) < 1e-9)
+        second = sorted(grad, key=lambda T: grad[T])[-2] if len(grad) > 1 else None
+        if means is not None and second is not None:
+            # how far the leader's mean stands above the runner-up's, in standard errors of the difference
+            (n1, _, _, _, s1), (n2, _, _, _, s2) = means[gtop], means[second]
+            se = math.sqrt(s1 * s1 / n1 + s2 * s2 / n2)
+            z = (grad[gtop] - grad[second]) / se if se > 0 else math.inf
+            lead = (f"; {grad[gtop] - grad[second]:.0f} Pa above T = {second:g} s ({grad[second]:.0f} Pa), "
+                    f"{z:.1f} standard errors of the difference")
+            if z < 2.0 and not pending:
+                verdict += " by the means, but not resolved (under 2 standard errors)"
+        L.append(f"| Fig. 8b: among gradual breaks the peak is at T = 0.3 s | at T = {gtop:g} s ({grad[gtop]:.0f} Pa)"
+                 f"{lead} | {verdict} |")
         L.append(f"| Fig. 8b: beyond that the peak falls with T, smallest at T = 0.9 s | "
                  f"{'falls at every step' if falls else 'does not fall at every step'} after T = {gtop:g} s; "
                  f"smallest at T = {glow:g} s ({grad[glow]:.0f} Pa) | {_yes(falls and abs(glow - 0.9) < 1e-9)} |")
