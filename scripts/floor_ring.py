@@ -12,7 +12,9 @@ At every step it takes, in rho g H:
   the column's quarter-wave period 4 H / c: the reservoir's acoustic ring;
 * over every step to T1, the largest fluid Q and its 99.9th percentile, and the same for the
   equation-of-state pressure P (Q less the bulk viscosity's share kappa (P^(n+1) - P^n)), with the
-  number of steps in which each exceeds 1.5 (the scale matrix's bar).
+  number of steps in which each exceeds 1.5 (the scale matrix's bar);
+* how many fluid particles join or leave the pressure unknowns per step and per unit of
+  t sqrt(g/H) (surface flags and zeroed tension both change the set).
 
 The quasi-compressible water has a finite sound speed c (docs/pressure.md): a collapsing column
 rings at its quarter-wave period, and the ring rides on the floor pressure."""
@@ -40,6 +42,8 @@ s = MPSSolver(case_from_dict(d))
 rgh, tau = 1000.0 * 9.81 * H, math.sqrt(9.81 / H)
 kind = s.kind.to_numpy()
 rows = []               # (t*, floor mean Q, Q 99.9th percentile, Q largest, P 99.9th, P largest) in rho g H
+changes = []            # fluid particles whose membership of the unknowns changed, per step
+unknown_before = None
 while s.t * tau < t1:
     s.adapt_dt(s.step())
     x = s.x.to_numpy() / H
@@ -47,6 +51,10 @@ while s.t * tau < t1:
     P = s.p_th.to_numpy() / rgh
     fl = (kind == FLUID) & s.active.to_numpy().astype(bool)
     floor = fl & (x[:, 1] < 0.08) & (x[:, 0] > 0.2) & (x[:, 0] < 0.5)
+    unknown = fl & (s.row_of.to_numpy() >= 0)
+    if unknown_before is not None:
+        changes.append(int((fl & (unknown != unknown_before)).sum()))
+    unknown_before = unknown
     rows.append((s.t * tau, p[floor].mean(), np.percentile(p[fl], 99.9), p[fl].max(),
                  np.percentile(P[fl], 99.9), P[fl].max()))
 a = np.array(rows)
@@ -67,3 +75,5 @@ print(f"  to t sqrt(g/H) = {t1} ({len(a)} steps): largest fluid Q {a[:, 3].max()
       f"{int((a[:, 3] > 1.5).sum())} steps), its 99.9th percentile up to {a[:, 2].max():.2f}; largest P "
       f"{a[:, 5].max():.2f} (above 1.5 in {int((a[:, 5] > 1.5).sum())} steps), its 99.9th percentile up to "
       f"{a[:, 4].max():.2f} rho g H")
+print(f"  unknowns joined or left: {np.mean(changes):.1f} fluid particles per step, "
+      f"{np.sum(changes) / (a[-1, 0] - a[0, 0]):.0f} per unit of t sqrt(g/H)")
