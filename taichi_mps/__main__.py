@@ -1,5 +1,3 @@
-import sys
+from taichi_mps.apps.cli import console
 
-from taichi_mps.apps.cli import main
-
-sys.exit(main())
+console()

@@ -158,6 +158,20 @@ def start_backend(arch, threads, case):
     return case
 
 
+def console(argv=None):
+    """The command line's entry point: ``main``'s exit code as the process's. After a backend that
+    could not start (code 3) the process ends without Python's exit hooks: Taichi's would tear down
+    (and write the compile cache of) a runtime that never started, which can crash the process
+    after the error was printed."""
+    code = main(argv)
+    if code == 3:
+        import os
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(3)
+    sys.exit(code)
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
