@@ -2,7 +2,7 @@
 
     python scripts/floor_ring.py H L/H H/l0 ['{overrides}'] [T1]
 
-Runs the scale matrix's case (taichi_mps.apps.scales.case_text) with the overrides, f64 on one
+Runs the scale matrix's case (taichi_mps.apps.scales.scale_case) with the overrides, f64 on one
 thread, to t sqrt(g/H) = T1 (default 1.3; the front reaches the far wall at about 2.4 for L/H = 1).
 At every step it takes, in rho g H:
 
@@ -21,24 +21,18 @@ rings at its quarter-wave period, and the ring rides on the floor pressure."""
 import json
 import math
 import sys
-import tomllib
 
 import numpy as np
 from taichi_mps.core.backend import init_taichi
 init_taichi("cpu", threads=1, precision="f64")
-from taichi_mps.apps.scales import case_text  # noqa: E402
-from taichi_mps.case import case_from_dict  # noqa: E402
+from taichi_mps.apps.scales import scale_case  # noqa: E402
 from taichi_mps.core.kinds import FLUID  # noqa: E402
 from taichi_mps.core.solver import MPSSolver  # noqa: E402
 
 H, aspect, res = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
 over = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
 t1 = float(sys.argv[5]) if len(sys.argv) > 5 else 1.3
-d = tomllib.loads(case_text(H, aspect, res))
-for key, val in over.items():
-    table, k = key.split(".")
-    d.setdefault(table, {})[k] = val
-s = MPSSolver(case_from_dict(d))
+s = MPSSolver(scale_case(H, aspect, res, over))
 rgh, tau = 1000.0 * 9.81 * H, math.sqrt(9.81 / H)
 kind = s.kind.to_numpy()
 rows = []               # (t*, floor mean Q, Q 99.9th percentile, Q largest, P 99.9th, P largest) in rho g H

@@ -2,7 +2,7 @@
 
     python scripts/spike_steps.py H L/H H/l0 ['{overrides}'] [T0,T1]
 
-Runs the scale matrix's case (taichi_mps.apps.scales.case_text) with the overrides, f64 on one
+Runs the scale matrix's case (taichi_mps.apps.scales.scale_case) with the overrides, f64 on one
 thread, and over T0 <= t sqrt(g/H) <= T1 (default 1.0,2.3: the collapse before the front reaches
 the far wall) takes at every step the fluid particle of largest pressure. It prints how many steps
 have that pressure above 1.5 and 3 rho g H, the largest, and how many of those particles were
@@ -12,24 +12,18 @@ equation-of-state pressure P (the corrector's Q less the bulk viscosity's share)
 import json
 import math
 import sys
-import tomllib
 
 import numpy as np
 from taichi_mps.core.backend import init_taichi
 init_taichi("cpu", threads=1, precision="f64")
-from taichi_mps.apps.scales import case_text
-from taichi_mps.case import case_from_dict, load_case  # noqa: F401
+from taichi_mps.apps.scales import scale_case
 from taichi_mps.core.kinds import FLUID
 from taichi_mps.core.solver import MPSSolver
 
 H, aspect, res = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
 over = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
 t0, t1 = (float(a) for a in (sys.argv[5] if len(sys.argv) > 5 else "1.0,2.3").split(","))
-d = tomllib.loads(case_text(H, aspect, res))
-for key, val in over.items():
-    table, k = key.split(".")
-    d.setdefault(table, {})[k] = val
-s = MPSSolver(case_from_dict(d))
+s = MPSSolver(scale_case(H, aspect, res, over))
 rgh, tau = 1000.0 * 9.81 * H, math.sqrt(9.81 / H)
 prev = None
 rows = []       # (t*, p/rgH, flagged the step before, n*/n0, div u*)

@@ -104,6 +104,16 @@ def measure(run_dir, H, aspect, res):
     return row
 
 
+def scale_case(H, aspect, res, overrides=None):
+    """The Case of one run of the matrix (``case_text``), with ``overrides`` (dotted keys to values)."""
+    import tomllib
+    from taichi_mps.case import apply_override, case_from_dict
+    data = tomllib.loads(case_text(H, aspect, res))
+    for key, value in (overrides or {}).items():
+        apply_override(data, key, value)
+    return case_from_dict(data)
+
+
 def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True, log=print):
     """Run (or resume) every configuration (or those named in ``only``), then write scales.csv,
     SCALES.md and scales.png with every configuration measured at these settings so far: the ones
