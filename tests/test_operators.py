@@ -693,3 +693,61 @@ def test_collision_exchanges_the_approach_with_its_restitution_at_either_stage(s
     assert (s.p.to_numpy() == 0.0).all()
     div = s.div.to_numpy()
     assert (div > 0).all() if stage == "predictor" else (div < 0).all()
+
+
+@pytest.mark.parametrize("rule", ["full", "normal"])
+def test_wall_divergence_against_a_brute_force_sum(rule):
+    """model.wall_divergence: div u* (eq. 4) of a block on the floor, shifted 0.3 l0 off the wall
+    lattice, with random velocities on every particle, against a brute-force sum over all particles in
+    which a pair with a wall particle keeps ((u_j - u_i).n) n, n the wall's inward normal (+y on the
+    floor, +x / -x on the side walls, the diagonal at a corner) for 'normal' and all of u_j - u_i for
+    'full' (round-off only)."""
+    from taichi_mps.core.geometry import wall_normals
+    s = MPSSolver(block_case([0.0, 0.0], [0.1, 0.05], l0=0.01, model__wall_divergence=rule))
+    x = s.parts.x.astype(float).copy()
+    k = s.parts.kind
+    fl = k == 0
+    x[fl, 0] += 0.3 * s.l0
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=x.shape)
+    s.x.from_numpy(x)
+    s.v.from_numpy(v)
+    s.surface_at_rest()
+    got = s.div.to_numpy()
+    nrm = wall_normals(s.case, s.parts)
+    wall = k == 1
+    floor = wall & (x[:, 1] < 0) & (x[:, 0] > 0)
+    assert np.allclose(nrm[floor & (x[:, 0] < 0.4)], [0.0, 1.0])
+    re = s.const.re_n
+    for i in np.flatnonzero(fl)[::3]:
+        d = x - x[i]
+        r = np.linalg.norm(d, axis=1)
+        m = (r > 0) & (r < re)
+        du = v[m] - v[i]
+        if rule == "normal":
+            n = nrm[m]
+            du = np.where(wall[m][:, None], np.einsum("ij,ij->i", du, n)[:, None] * n, du)
+        w = re / (0.85 * r[m] + 0.15 * re) - 1.0
+        ref = s.const.c_grad * np.sum(np.einsum("ij,ij->i", du, d[m]) * w / r[m] ** 2)
+        assert abs(got[i] - ref) <= 1e-9 * max(1.0, abs(ref)), (i, got[i], ref)
+
+
+def test_normal_wall_divergence_reads_no_compression_from_water_sliding_along_the_floor():
+    """A block moving as one along the floor (u = (U, 0), walls at rest), off the wall lattice by
+    0.3 l0: with 'normal' every fluid particle's div u* is 0 (round-off); with 'full' the bottom row
+    reads the wall lattice's spacing as a divergence (1.42 % of U / l0 at this offset, 1.59 % at 0.2 l0,
+    0 at 0.5 l0 where the row sits symmetrically; the bar is a third of it)."""
+    out = {}
+    for rule in ("full", "normal"):
+        s = MPSSolver(block_case([0.1, 0.0], [0.3, 0.05], l0=0.01, model__wall_divergence=rule))
+        x = s.parts.x.astype(float).copy()
+        fl = s.parts.kind == 0
+        x[fl, 0] += 0.3 * s.l0
+        v = np.zeros_like(x)
+        v[fl, 0] = 1.0
+        s.x.from_numpy(x)
+        s.v.from_numpy(v)
+        s.surface_at_rest()
+        out[rule] = np.abs(s.div.to_numpy()[fl & (x[:, 1] < s.l0)]).max()
+    assert out["normal"] < 1e-9
+    assert out["full"] > 0.005 * 1.0 / 0.01

@@ -114,6 +114,35 @@ def dam_particles(case: Case):
     return pts, kind
 
 
+def wall_normals(case: Case, parts: Particles) -> np.ndarray:
+    """The inward unit normal of every WALL particle (zero for the others), (N, D).
+
+    A tank wall particle's normal points from it to the nearest point of the inner box [0, L] x [0, H]
+    (x [0, W]), the top left open: along an axis on a face, the diagonal at an edge or corner. A dam
+    particle's points out of the plate through its nearest face (upstream, downstream or crest; the
+    sum of the nearest at an edge), at its place at t = 0; one that has sunk below the floor is
+    given +y in the step (it stands in for the floor there)."""
+    d = case.domain
+    D, l0 = d.dim, d.l0
+    x = parts.x.astype(np.float64)
+    lo, hi = (np.asarray(b, float) for b in case.tank_box())
+    inner = np.clip(x, lo, np.where(np.arange(D) == 1, np.inf, hi))
+    n = inner - x
+    if case.dam is not None:
+        dm = parts.is_dam
+        x0, x1 = case.dam.x, case.dam_face_x
+        depth = np.stack([x[dm, 0] - x0, x1 - x[dm, 0], case.dam.height - x[dm, 1]], axis=1)
+        faces = np.zeros((3, D))
+        faces[0, 0], faces[1, 0], faces[2, 1] = -1.0, 1.0, 1.0
+        nearest = depth <= depth.min(axis=1, keepdims=True) + 1e-9 * l0
+        n[dm] = nearest.astype(float) @ faces
+    norm = np.linalg.norm(n, axis=1)
+    wall = (parts.kind == WALL) & (norm > 0)
+    out = np.zeros_like(x)
+    out[wall] = n[wall] / norm[wall, None]
+    return out
+
+
 def build_particles(case: Case) -> Particles:
     """All particles of the scene: fluid first, then tank walls, then the dam."""
     xf = water_particles(case)

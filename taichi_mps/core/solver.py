@@ -20,7 +20,7 @@ import taichi as ti
 
 from taichi_mps.case import F32_MIN_TOL, Case, CaseError
 from taichi_mps.core.dam import DamMotion
-from taichi_mps.core.geometry import Particles, build_particles, hydrostatic_pressure
+from taichi_mps.core.geometry import Particles, build_particles, hydrostatic_pressure, wall_normals
 from taichi_mps.core.grid import SCAN_BLOCK, NeighbourGrid, default_capacity
 from taichi_mps.core.kinds import DUMMY, FLUID, WALL
 from taichi_mps.core.constants import VISCOUS_SAFETY, Constants
@@ -134,6 +134,8 @@ class MPSSolver:
         self.was_free = ti.field(ti.i32, ne)
         self.div_carry = ti.field(real, ne)
         self.dv = ti.Vector.field(D, real, N)
+        # model.wall_divergence = 'normal': each wall particle's inward normal (geometry.wall_normals)
+        self.wnrm = ti.Vector.field(D, real, N if self.const.wall_div_normal else 1)
 
     def _build_grid(self):
         """The escape box and the neighbour grid; returns the neighbour capacity per particle."""
@@ -226,6 +228,8 @@ class MPSSolver:
             self.p.from_numpy(p0.astype(self.np_real))
             self.p_th.from_numpy(p0.astype(self.np_real))
         self.is_dam.from_numpy(self.parts.is_dam.astype(np.int32))
+        if self.const.wall_div_normal:
+            self.wnrm.from_numpy(wall_normals(case, self.parts).astype(self.np_real))
         self.active.from_numpy(act)
         self.t = 0.0
         self.dt = min(case.time.dt, self.const.dt_viscous, self.const.dt_body) if case.time.adaptive else case.time.dt
@@ -306,13 +310,32 @@ class MPSSolver:
             res[0] = w
             for a in ti.static(range(self.dim)):
                 res[1 + a] = -rij[a] * w / r
-            res[self.dim + 1] = (self.vstar[j] - self.vstar[i]).dot(rij) * w / (r * r)
+            res[self.dim + 1] = self._relative_velocity(i, j).dot(rij) * w / (r * r)
             res[self.dim + 2] = 1.0
         if self.kind[j] != DUMMY:
             res[self.dim + 3] = 1.0
         if self.kind[j] == FLUID:
             res[self.dim + 4] = 1.0
         return res
+
+    @ti.func
+    def _relative_velocity(self, i, j):
+        """u*_j - u*_i of the divergence (eq. 4). With model.wall_divergence = 'normal', a pair with a
+        wall particle keeps only the component along that wall's inward normal n (j's if j is wall, else
+        i's): ((u*_j - u*_i).n) n. A dam particle sunk below the floor stands in for the floor (n = +y)."""
+        du = self.vstar[j] - self.vstar[i]
+        if ti.static(self.const.wall_div_normal):
+            w = -1
+            if self.kind[j] == WALL:
+                w = j
+            elif self.kind[i] == WALL:
+                w = i
+            if w >= 0:
+                nw = self.wnrm[w]
+                if self.is_dam[w] and self.x[w][1] < 0.0:
+                    nw = ti.Vector.unit(self.dim, 1, self.real)
+                du = du.dot(nw) * nw
+        return du
 
     @ti.func
     def _pair_interior(self, i, j, rij, r):
