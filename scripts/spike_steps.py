@@ -8,7 +8,10 @@ the far wall) takes at every step the fluid particle of largest pressure. It pri
 have that pressure above 1.5 and 3 rho g H, the largest, and how many of those particles were
 flagged surface (P = 0) at the step before: particles that have just become pressure unknowns.
 For the five largest it also gives n*/n0, div u*, the nearest particle (in l0, fluid or wall) and the
-equation-of-state pressure P (the corrector's Q less the bulk viscosity's share)."""
+equation-of-state pressure P (the corrector's Q less the bulk viscosity's share). Of the steps above
+1.5 it gives where those particles were: the share within 0.05 H of the floor, the share with a
+wall particle within re_n, their median x / H and the median over those steps of their fluid
+neighbours' mean pressure (within re_n)."""
 import json
 import math
 import sys
@@ -40,8 +43,12 @@ while s.t * tau < t1:
         d[i] = np.inf
         d[~s.active.to_numpy().astype(bool)] = np.inf
         j = int(np.argmin(d))
+        near = d < s.case.model.re_n
+        walls = bool((near & (s.kind.to_numpy() != FLUID)).any())
+        q_nbr = float(p[near & fl].mean()) / rgh if (near & fl).any() else 0.0
         rows.append((s.t * tau, p[i] / rgh, prev[i], s.nd.to_numpy()[i] / s.const.n0, s.div.to_numpy()[i],
-                     d[j], float(s.kind.to_numpy()[j] != FLUID), s.p_th.to_numpy()[i] / rgh))
+                     d[j], float(s.kind.to_numpy()[j] != FLUID), s.p_th.to_numpy()[i] / rgh,
+                     x[i, 0] / H, x[i, 1] / H, float(walls), q_nbr))
     prev = surf.copy()
 r = np.array(rows)
 for bar in (1.5, 3.0):
@@ -58,3 +65,6 @@ big = r[:, 1] > 1.5
 if big.any():
     print(f"of the steps > 1.5 rho g H: nearest neighbour median {np.median(r[big, 5]):.2f} l0, "
           f"closer than 0.7 l0 in {100 * np.mean(r[big, 5] < 0.7):.0f} %, a wall particle in {100 * np.mean(r[big, 6]):.0f} %")
+    print(f"  where: within 0.05 H of the floor {100 * np.mean(r[big, 9] < 0.05):.0f} %, a wall particle within re_n "
+          f"{100 * np.mean(r[big, 10]):.0f} %, median x {np.median(r[big, 8]):.2f} H, their fluid neighbours' mean "
+          f"pressure (median) {np.median(r[big, 11]):.2f} rho g H")

@@ -155,7 +155,7 @@ class Model:
                                        "after; all divergence arising since is removed at once (1 = off). It acts "
                                        "with free_surface = 'flag' only: with 'spp' every fluid particle is an "
                                        "unknown, so none enters the unknowns")
-    wall_divergence: str = _opt("full", choices=("full", "normal"),
+    wall_divergence: str = _opt("normal", choices=("full", "normal"),
                                 doc="the wall neighbours' share of div u* (eq. 4): 'full' = (u*_j - u*_i).r_ij W / r^2 "
                                     "as for fluid pairs; 'normal' = only the relative velocity's component along the "
                                     "wall particle's inward normal n_j, ((u*_j - u*_i).n_j)(n_j.r_ij) W / r^2, so water "
