@@ -80,3 +80,58 @@ def test_sunk_dam_fills_exactly_the_floor_it_replaced(name):
     full = np.rint(tank_particles(case)[0] / l0 - 0.5).astype(int)
     assert len(np.unique(sites, axis=0)) == len(sites)
     assert set(map(tuple, sites)) == set(map(tuple, full))
+
+
+@pytest.mark.parametrize("name", ["gradual_dam_2d", "gradual_dam_3d"])
+def test_wall_normals_point_into_the_water_from_every_face(name):
+    """geometry.wall_normals (model.wall_divergence = 'normal'), exact on the lattice: +y on the floor,
+    +x / -x on the left and right walls, +z / -z on the 3D side walls, the unit diagonal at an edge;
+    on the dam plate -x on its upstream face, +x on its downstream face and +y on its crest, the
+    diagonal at the crest's edges; unit length on every wall particle, zero elsewhere."""
+    from taichi_mps.core.geometry import build_particles, wall_normals
+    from taichi_mps.core.kinds import WALL
+    case = case_file(name, **{"domain.l0": 0.02})
+    parts = build_particles(case)
+    n = wall_normals(case, parts)
+    x, wall, dam = parts.x, parts.kind == WALL, parts.is_dam
+    D = case.domain.dim
+    lo, hi = (np.asarray(b, float) for b in case.tank_box())
+    np.testing.assert_allclose(np.linalg.norm(n[wall], axis=1), 1.0, atol=1e-12)
+    assert np.all(n[~wall] == 0.0)
+
+    def inside(a):          # strictly within the tank's extent along every axis but a
+        m = np.ones(len(x), bool)
+        for b in range(D):
+            if b != a:
+                m &= (x[:, b] > lo[b]) & (x[:, b] < hi[b])
+        return m
+
+    tank = wall & ~dam
+    for a in range(D):
+        for side, sign in ((x[:, a] < lo[a], 1.0), (x[:, a] > hi[a], -1.0)):
+            sel = tank & side & inside(a)
+            if a == 1 and sign < 0:
+                continue                     # the open top has no wall
+            assert sel.any()
+            np.testing.assert_allclose(n[sel], np.broadcast_to(sign * np.eye(D)[a], (sel.sum(), D)), atol=1e-12)
+    h = 0.5 * case.domain.l0
+    edge = tank & (np.abs(x[:, 0] - (lo[0] - h)) < 1e-9) & (np.abs(x[:, 1] - (lo[1] - h)) < 1e-9)
+    if D == 3:
+        edge &= (x[:, 2] > lo[2]) & (x[:, 2] < hi[2])             # along the edge, off the 3D corners
+    assert edge.any()
+    expected = np.zeros(D)
+    expected[:2] = 2 ** -0.5
+    np.testing.assert_allclose(n[edge], np.broadcast_to(expected, (edge.sum(), D)), atol=1e-12)
+    l0, x0, x1, top = case.domain.l0, case.dam.x, case.dam_face_x, case.dam.height
+    dw = dam & wall
+    up = dw & (np.abs(x[:, 0] - (x0 + 0.5 * l0)) < 1e-9) & (x[:, 1] < top - l0)
+    down = dw & (np.abs(x[:, 0] - (x1 - 0.5 * l0)) < 1e-9) & (x[:, 1] < top - l0)
+    crest = dw & (np.abs(x[:, 1] - (top - 0.5 * l0)) < 1e-9) & (x[:, 0] > x0 + l0) & (x[:, 0] < x1 - l0)
+    for sel, vec in ((up, -np.eye(D)[0]), (down, np.eye(D)[0]), (crest, np.eye(D)[1])):
+        assert sel.any()
+        np.testing.assert_allclose(n[sel], np.broadcast_to(vec, (sel.sum(), D)), atol=1e-12)
+    ce = dw & (np.abs(x[:, 1] - (top - 0.5 * l0)) < 1e-9) & (np.abs(x[:, 0] - (x0 + 0.5 * l0)) < 1e-9)
+    e2 = np.zeros(D)
+    e2[0], e2[1] = -2 ** -0.5, 2 ** -0.5
+    assert ce.any()
+    np.testing.assert_allclose(n[ce], np.broadcast_to(e2, (ce.sum(), D)), atol=1e-12)
