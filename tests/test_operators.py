@@ -695,13 +695,14 @@ def test_collision_exchanges_the_approach_with_its_restitution_at_either_stage(s
     assert (div > 0).all() if stage == "predictor" else (div < 0).all()
 
 
-@pytest.mark.parametrize("rule", ["full", "normal"])
+@pytest.mark.parametrize("rule", ["full", "normal", "fluid"])
 def test_wall_divergence_against_a_brute_force_sum(rule):
     """model.wall_divergence: div u* (eq. 4) of a block on the floor, shifted 0.3 l0 off the wall
-    lattice, with random velocities on every particle, against a brute-force sum over all particles in
-    which a pair with a wall particle keeps ((u_j - u_i).n) n, n the wall's inward normal (+y on the
-    floor, +x / -x on the side walls, the diagonal at a corner) for 'normal' and all of u_j - u_i for
-    'full' (round-off only)."""
+    lattice, with random velocities on every particle, in the rows of fluid and of wall particles,
+    against a brute-force sum over all particles. A pair with a wall particle keeps ((u_j - u_i).n) n,
+    n the wall's inward normal (+y on the floor, +x / -x on the side walls, the diagonal at a corner;
+    j's if j is wall, else i's), for 'normal' in every row and for 'fluid' in the fluid rows only;
+    'full' keeps all of u_j - u_i (round-off only)."""
     from taichi_mps.core.geometry import wall_normals
     s = MPSSolver(block_case([0.0, 0.0], [0.1, 0.05], l0=0.01, model__wall_divergence=rule))
     x = s.parts.x.astype(float).copy()
@@ -719,14 +720,18 @@ def test_wall_divergence_against_a_brute_force_sum(rule):
     floor = wall & (x[:, 1] < 0) & (x[:, 0] > 0)
     assert np.allclose(nrm[floor & (x[:, 0] < 0.4)], [0.0, 1.0])
     re = s.const.re_n
-    for i in np.flatnonzero(fl)[::3]:
+    near_water = wall & (x[:, 0] < 0.12) & (x[:, 1] < 0.07)
+    rows = np.concatenate([np.flatnonzero(fl)[::3], np.flatnonzero(near_water)])
+    assert near_water.sum() > 10
+    for i in rows:
         d = x - x[i]
         r = np.linalg.norm(d, axis=1)
         m = (r > 0) & (r < re)
         du = v[m] - v[i]
-        if rule == "normal":
-            n = nrm[m]
-            du = np.where(wall[m][:, None], np.einsum("ij,ij->i", du, n)[:, None] * n, du)
+        if rule != "full":
+            n = np.where(wall[m][:, None], nrm[m], nrm[i])           # j's normal, else i's
+            pair = wall[m] | wall[i] if rule == "normal" else wall[m] & fl[i]
+            du = np.where(pair[:, None], np.einsum("ij,ij->i", du, n)[:, None] * n, du)
         w = re / (0.85 * r[m] + 0.15 * re) - 1.0
         ref = s.const.c_grad * np.sum(np.einsum("ij,ij->i", du, d[m]) * w / r[m] ** 2)
         assert abs(got[i] - ref) <= 1e-9 * max(1.0, abs(ref)), (i, got[i], ref)

@@ -322,14 +322,19 @@ class MPSSolver:
     def _relative_velocity(self, i, j):
         """u*_j - u*_i of the divergence (eq. 4). With model.wall_divergence = 'normal', a pair with a
         wall particle keeps only the component along that wall's inward normal n (j's if j is wall, else
-        i's): ((u*_j - u*_i).n) n. A dam particle sunk below the floor stands in for the floor (n = +y)."""
+        i's): ((u*_j - u*_i).n) n; with 'fluid', only in a fluid particle's row (i fluid, j wall). A dam
+        particle sunk below the floor stands in for the floor (n = +y)."""
         du = self.vstar[j] - self.vstar[i]
         if ti.static(self.const.wall_div_normal):
             w = -1
-            if self.kind[j] == WALL:
-                w = j
-            elif self.kind[i] == WALL:
-                w = i
+            if ti.static(self.const.wall_div_fluid_only):
+                if self.kind[j] == WALL and self.kind[i] == FLUID:
+                    w = j
+            else:
+                if self.kind[j] == WALL:
+                    w = j
+                elif self.kind[i] == WALL:
+                    w = i
             if w >= 0:
                 nw = self.wnrm[w]
                 if self.is_dam[w] and self.x[w][1] < 0.0:
