@@ -120,8 +120,8 @@ def wall_normals(case: Case, parts: Particles) -> np.ndarray:
     A tank wall particle's normal points from it to the nearest point of the inner box [0, L] x [0, H]
     (x [0, W]), the top left open: along an axis on a face, the diagonal at an edge or corner. A dam
     particle's points out of the plate through its nearest face (upstream, downstream or crest; the
-    sum of the nearest at an edge), at its place at t = 0; one that has sunk below the floor is
-    given +y in the step (it stands in for the floor there)."""
+    sum of the nearest at an edge), at its place at t = 0; the step gives +y to one that has sunk
+    below the floor (it stands in for the floor there)."""
     d = case.domain
     D, l0 = d.dim, d.l0
     x = parts.x.astype(np.float64)

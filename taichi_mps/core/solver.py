@@ -323,7 +323,7 @@ class MPSSolver:
         """u*_j - u*_i of the divergence (eq. 4). With model.wall_divergence = 'normal', a pair with a
         wall particle keeps only the component along that wall's inward normal n (j's if j is wall, else
         i's): ((u*_j - u*_i).n) n; with 'fluid', only in a fluid particle's row (i fluid, j wall). A dam
-        particle sunk below the floor stands in for the floor (n = +y)."""
+        particle sunk below the floor has n = +y (set where the plate moves, _predict)."""
         du = self.vstar[j] - self.vstar[i]
         if ti.static(self.const.wall_div_normal):
             w = -1
@@ -337,8 +337,6 @@ class MPSSolver:
                     w = i
             if w >= 0:
                 nw = self.wnrm[w]
-                if self.is_dam[w] and self.x[w][1] < 0.0:
-                    nw = ti.Vector.unit(self.dim, 1, self.real)
                 du = du.dot(nw) * nw
         return du
 
@@ -407,6 +405,10 @@ class MPSSolver:
                         self.x[i][1] = self.x0[i][1] - drop_new
                         self.v[i][1] = -speed_new
                         self.vstar[i][1] = -speed_new
+                        if ti.static(self.const.wall_div_normal):
+                            if self.x[i][1] < 0.0 and self.kind[i] == WALL:
+                                # sunk below the floor, it stands in for the floor there
+                                self.wnrm[i] = ti.Vector.unit(self.dim, 1, self.real)
                         if self.x[i][1] < -self.const.sink:
                             self.active[i] = 0
 
