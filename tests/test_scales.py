@@ -104,6 +104,13 @@ def test_a_kept_row_returns_only_for_its_own_resolved_case(tmp_path):
     other_default = key.replace("entry_relaxation = 0.1", "entry_relaxation = 1.0")
     assert other_default != key and load_row(tmp_path, row["name"], other_default) is None
     assert load_row(tmp_path, "H9_LH9_res9", key) is None                                     # never measured
+    # a row kept before an option existed (no line for it) is the same case when the option is at its
+    # default, and another case when it is not
+    older = "\n".join(line for line in key.splitlines() if not line.startswith("wall_pressure "))
+    assert older != key
+    save_row(tmp_path, row, older, ["model.gamma=0.002"])
+    assert load_row(tmp_path, row["name"], key)["p_max"] == 1.43
+    assert load_row(tmp_path, row["name"], key.replace('wall_pressure = "divergence"', 'wall_pressure = "neumann"')) is None
 
 
 def test_the_study_does_not_rerun_a_configuration_whose_row_is_kept(tmp_path, monkeypatch):

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from taichi_mps.case import CaseError, case_to_toml, load_case, parse_overrides
+from taichi_mps.case import CaseError, case_from_dict, case_to_toml, load_case, parse_overrides
 from taichi_mps.core.kinds import FLUID
 from taichi_mps.analysis.measures import surge_front, touches_wall
 from taichi_mps.io.files import atomic_write_text, load_summary
@@ -188,12 +188,19 @@ def save_row(out_dir, row, resolved, sets):
 
 def load_row(out_dir, name, resolved):
     """The kept row of a configuration, or None unless it was measured from this very resolved case
-    (a row of other settings or of other defaults never enters the table)."""
+    (a row of other settings or of other defaults never enters the table). The two are compared as
+    loaded cases, as the sweep compares a run's case.toml: a row kept before a setting existed matches
+    when that setting is at its default (a new option's default is the model as it was)."""
+    import tomllib
     path = _row_path(out_dir, name)
     if not path.is_file():
         return None
     rec = json.loads(path.read_text())
-    if rec.get("resolved") != resolved:
+    try:
+        kept = case_to_toml(case_from_dict(tomllib.loads(rec.get("resolved") or "")))
+    except (CaseError, tomllib.TOMLDecodeError):
+        return None
+    if kept != resolved:
         return None
     return {k: (math.nan if v is None else v) for k, v in rec["row"].items()}
 
