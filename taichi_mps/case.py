@@ -123,6 +123,13 @@ class Model:
                                   "'fluid' = a fluid neighbour within max(re_n, re_lap) (the paper's); 'bulk' = a "
                                   "fluid neighbour there that is not on the free surface, so spray or a "
                                   "film of surface particles alone leaves the wall at P = 0")
+    wall_pressure: str = _opt("divergence", choices=("divergence", "neumann"),
+                              doc="the wall particles' rows: 'divergence' = eq. 7 as for fluid (the source of their "
+                                  "own div u*, the quasi-compressible memory); 'neumann' = the wall's pressure is "
+                                  "the water's, carried through the wall as at rest under gravity: "
+                                  "sum w_ij (P_i - P_j) = rho sum w_ij g.(r_i - r_j) over the row's neighbours, "
+                                  "the discrete dP/dn = rho g.n of a wall at rest, so a wall row reads no "
+                                  "divergence of its own and the fluid rows alone stop the water")
     free_surface: str = _opt("flag", choices=("flag", "spp"),
                              doc="free-surface condition: 'flag' = particles flagged as surface are P = 0 (Dirichlet); "
                                  "'spp' = every fluid particle is solved for, and one with n* < n0 gets a space "

@@ -801,3 +801,41 @@ def test_slip_wall_rows_read_stretching_along_the_wall_but_not_sliding():
     full, slip, normal = (wall_rows(r, "stagnation", 0.0) for r in ("full", "slip", "normal"))
     assert np.allclose(slip, full, atol=1e-9)
     assert (normal < 0).all() and (np.abs(slip) < 0.5 * np.abs(normal)).all()
+
+
+@pytest.mark.parametrize("precision, rtol", [("f64", 1e-10), ("f32", 1e-4)])
+def test_neumann_wall_rows_carry_the_hydrostatic_pressure_through_the_wall(precision, rtol):
+    """model.wall_pressure = 'neumann': a wall row is sum w_ij (P_i - P_j) = rho sum w_ij g.(r_i - r_j), the
+    discrete dP/dn = rho g.n of a wall at rest. So the hydrostatic field rho g (top - y), top the top layer's
+    height, satisfies exactly every wall row more than re_lap below the top (floor, side walls and the
+    bottom corners; nearer the top a row also reaches the surface-flagged wall particles above the water,
+    which are P = 0), and the fluid rows are those of the default assembly. f64: 1e-10 of the rows'
+    scale (round-off of sums of ~30 terms); f32: 1e-4 (its 6e-8 epsilon times the ratio of the 2 kPa
+    pressures to the rows' residual scale, with margin)."""
+    rows = {}
+    for rule in ("divergence", "neumann"):
+        s = MPSSolver(block_case([0.0, 0.0], [0.4, 0.2], l0=0.01, model__wall_pressure=rule,
+                                 solver__precision=precision, solver__cg_tol=1e-10 if precision == "f64" else 1e-6))
+        m = _assemble_at(s, s.x.to_numpy())
+        part = s.part_of.to_numpy()[:m]
+        rows[rule] = (s, m, part)
+    s, m, part = rows["neumann"]
+    x, kind = s.x.to_numpy(), s.kind.to_numpy()
+    top = x[kind == 0, 1].max()
+    p = 1000.0 * 9.81 * (top - x[part, 1])
+    diag, b = s.pcg.diag.to_numpy()[:m], s.pcg.b.to_numpy()[:m]
+    beg, nlo, ubeg, uend = (f.to_numpy()[:m] for f in (s.pcg.beg, s.pcg.nlo, s.pcg.ubeg, s.pcg.uend))
+    col, val = s.pcg.col.to_numpy(), s.pcg.val.to_numpy()
+    wall = kind[part] == 1
+    deep = wall & (x[part, 1] < top - 0.025)
+    assert deep.sum() > 60 and (x[part[deep], 0] < 0).any() and (x[part[deep], 0] > 0.4).any()
+    scale = np.abs(diag * p).max()
+    for r in np.flatnonzero(deep):
+        ks = np.r_[beg[r]:beg[r] + nlo[r], ubeg[r]:uend[r]]
+        ap = diag[r] * p[r] + (val[ks] * p[col[ks]]).sum()
+        assert abs(ap - b[r]) <= rtol * scale, (r, ap, b[r])
+    s0, m0, part0 = rows["divergence"]
+    np.testing.assert_array_equal(part0, part)
+    fl = ~wall
+    np.testing.assert_array_equal(s0.pcg.diag.to_numpy()[:m][fl], diag[fl])
+    np.testing.assert_array_equal(s0.pcg.b.to_numpy()[:m][fl], b[fl])

@@ -48,6 +48,7 @@ class Constants:
     density_compression_only: bool
     density_interior: bool
     wall_bulk: bool
+    wall_neumann: bool       # wall rows: the water's pressure carried through the wall (dP/dn = rho g.n)
     div_relax: float         # beta
     entry_relax: float       # beta_e: the divergence carried in from the free surface
     c_sound: float           # quasi-compressibility's c (0: incompressible)
@@ -114,6 +115,7 @@ class Constants:
             density_compression_only=m.density_source == "compression",
             density_interior=m.density_source == "interior",
             wall_bulk=m.wall_unknowns == "bulk",
+            wall_neumann=m.wall_pressure == "neumann",
             div_relax=m.divergence_relaxation, entry_relax=case.entry_relaxation,
             c_sound=case.sound_speed, acoustic_len=case.acoustic_length, density_memory=m.density_memory,
             bulk_relax=m.bulk_relaxation if case.sound_speed > 0.0 else 0.0,

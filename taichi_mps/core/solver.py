@@ -565,6 +565,7 @@ class MPSSolver:
             lo = self.pcg.beg[r]
             up = self.pcg.uend[r]
             near_surface = 0
+            hydro = 0.0                 # sum w g.(r_i - r_j) of a wall row (model.wall_pressure = 'neumann')
             for k in range(self.grid.count[i]):
                 j = self.grid.nbr[i, k]
                 if self.kind[j] != DUMMY and self.active[j]:
@@ -578,6 +579,8 @@ class MPSSolver:
                         if rj >= 0 or self.surf[j] == 1 or self.cav[j] == 1:
                             w = self.const.c_lap * w_ti(dist, self.const.re_lap)
                             diag += w
+                            if ti.static(self.const.wall_neumann):
+                                hydro += w * (self.const.gravity * (self.x[j][1] - xi[1]))
                             if ti.static(self.const.surface_lagged):
                                 if rj < 0:
                                     known += w * self.p_surf[j]
@@ -612,15 +615,22 @@ class MPSSolver:
             isolated = diag == 0.0        # no neighbour takes part (e.g. a particle pushed into a wall): P = 0
             src = (1.0 - gi) * rho / dt * self.div[i] - gi * rho / (dt * dt) * dn / self.const.n0
             self.pcg.b[r] = -src + known
+            memory = 1
+            if ti.static(self.const.wall_neumann):
+                if self.kind[i] == WALL:
+                    # sum w (P_i - P_j) = rho sum w g.(r_i - r_j), g = (0, -g): hydrostatic through the wall
+                    self.pcg.b[r] = rho * hydro + known
+                    memory = 0
             if ti.static(not self.const.density_memory):
                 self.p_dens[i] = 0.0 if isolated else gi * (dt * self.div[i] + dn / self.const.n0)
             if ti.static(self.const.c_sound > 0.0):
-                # quasi-compressibility: (Q - P^n)/((1 + kappa) (c dt)^2) joins the sign-flipped row,
-                # Q = P + kappa (P - P^n) the corrector's pressure, kappa = l/(c dt) its bulk viscosity
-                gain, ref = self._bulk_terms(i, dt)
-                kc = 1.0 / (gain * self.const.c_sound * self.const.c_sound * dt * dt)
-                self.pcg.diag[r] += kc
-                self.pcg.b[r] += kc * ref
+                if memory:
+                    # quasi-compressibility: (Q - P^n)/((1 + kappa) (c dt)^2) joins the sign-flipped row,
+                    # Q = P + kappa (P - P^n) the corrector's pressure, kappa = l/(c dt) its bulk viscosity
+                    gain, ref = self._bulk_terms(i, dt)
+                    kc = 1.0 / (gain * self.const.c_sound * self.const.c_sound * dt * dt)
+                    self.pcg.diag[r] += kc
+                    self.pcg.b[r] += kc * ref
             if isolated:
                 self.pcg.diag[r] = 1.0
                 self.pcg.b[r] = 0.0
