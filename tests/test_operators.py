@@ -809,9 +809,10 @@ def test_neumann_wall_rows_carry_the_hydrostatic_pressure_through_the_wall(preci
     discrete dP/dn = rho g.n of a wall at rest. So the hydrostatic field rho g (top - y), top the top layer's
     height, satisfies exactly every wall row more than re_lap below the top (floor, side walls and the
     bottom corners; nearer the top a row also reaches the surface-flagged wall particles above the water,
-    which are P = 0), and the fluid rows are those of the default assembly. f64: 1e-10 of the rows'
-    scale (round-off of sums of ~30 terms); f32: 1e-4 (its 6e-8 epsilon times the ratio of the 2 kPa
-    pressures to the rows' residual scale, with margin)."""
+    which are P = 0), and the fluid rows are those of the default assembly. Tolerances, relative to the
+    largest |diag P| of a row: sums of ~30 terms round at ~30 epsilon, 7e-15 in f64 and 2e-6 in f32, so
+    1e-10 and 1e-4 leave a wide margin and still catch a wrong weight or sign (an error of one term is
+    ~1e-2)."""
     rows = {}
     for rule in ("divergence", "neumann"):
         s = MPSSolver(block_case([0.0, 0.0], [0.4, 0.2], l0=0.01, model__wall_pressure=rule,

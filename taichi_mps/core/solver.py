@@ -519,7 +519,9 @@ class MPSSolver:
         """Rows of the sign-flipped mixed-source PPE, eq. (7):
         -lap P_i = -(1-gamma) rho/dt div u*_i + gamma rho/dt^2 (n*_i - n0)/n0,
         Dirichlet on surface particles (P = 0, or P_s with surface_pressure = 'lagged', whose w P_s
-        joins the neighbours' right-hand side); dummies take no part."""
+        joins the neighbours' right-hand side); dummies take no part. With model.wall_pressure =
+        'neumann' a wall row is instead sum_j w_ij (P_i - P_j) = rho sum_j w_ij g.(r_i - r_j) over the same
+        neighbours (dP/dn = rho g.n at a wall at rest), without the quasi-compressible memory."""
         dt = ti.cast(dt_, self.real)    # f64 arguments, computed in the case's precision
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
