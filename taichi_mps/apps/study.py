@@ -364,6 +364,11 @@ def gradual_measures(run_dir):
                 fronts=fronts)
 
 
+def _until(t):
+    """The table's "front within 1 % up to" cell: a time, or "–" where the first common sample already differs more."""
+    return "–" if not math.isfinite(t) else f"{t:.3f}"
+
+
 def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
     """The gradual dam break (T = 0.2 s, l0 = 0.002) to EQUIV_END with the reference settings
     (f64, CG tol 1e-10) and with each candidate; writes EQUIVALENCE.md and equivalence.csv."""
@@ -417,7 +422,9 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
          "difference over the snapshots between the first floor contact and the arrival at P1) and P1 arrival "
          "within 1 %, filtered P1 impact peak within 5 %.", "",
          "P1 arrival is the report's: the first fluid particle within 2 l0 of P1. P1 wetted is a second, bulk "
-         "measure: the first time the filtered P1 reaches the head of two particle layers, rho g 2 l0 (39 Pa).", "",
+         "measure: the first time the filtered P1 reaches the head of two particle layers, rho g 2 l0 (39 Pa). "
+         "Front within 1 % up to: the last snapshot before the front first differs by more than 1 %; – where the "
+         "first common snapshot already does.", "",
          "The defaults are the reference's settings (f64, CG tol 1e-10, docs/studies.md: Accuracy and settings); their row is a run "
          "of the case file as it is, on 2 threads, as the bench times it.", "",
          f"Reference: P1 arrival {ref['arrival']:.4f} s, wetted {ref['wetted']:.4f} s, impact peak "
@@ -427,7 +434,7 @@ def run_equivalence(cases_dir, runs_dir, out_dir, workers=2, log=print):
          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         L.append(f"| {r['precision']} | {r['tol']:g}{' (' + r['extra'] + ')' if r['extra'] else ''} | "
-                 f"{100 * r['front_max_rel']:.2f} % ({r['n_fronts']} times) | {r['front_1pct_until']:.3f} | "
+                 f"{100 * r['front_max_rel']:.2f} % ({r['n_fronts']} times) | {_until(r['front_1pct_until'])} | "
                  f"{r['arrival']:.4f} | {100 * r['arrival_rel']:.2f} % | {r['wetted']:.4f} | "
                  f"{100 * r['wetted_rel']:.2f} % | {r['impact']:.0f} | "
                  f"{100 * r['impact_rel']:.1f} % | {'yes' if r['ok'] else 'no'} |")
