@@ -135,3 +135,51 @@ def test_wall_normals_point_into_the_water_from_every_face(name):
     e2[0], e2[1] = -2 ** -0.5, 2 ** -0.5
     assert ce.any()
     np.testing.assert_allclose(n[ce], np.broadcast_to(e2, (ce.sum(), D)), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["gradual_dam_2d", "gradual_dam_3d"])
+def test_sealed_slot_mirrors_water_below_the_floor_at_the_plate(name):
+    """dam.seal, exact: a fluid particle below the floor within [dam.x - l0, x_face + l0] goes to its
+    mirror image above the floor with its downward velocity removed; one below the floor outside
+    that band, or above the floor in it, is left as it was."""
+    from taichi_mps.core.kinds import FLUID
+    s = MPSSolver(case_file(name, **{"domain.l0": 0.02, "dam.seal": True}))
+    l0, x0, x1 = s.case.domain.l0, s.case.dam.x, s.case.dam_face_x
+    x, v = s.x.to_numpy(), s.v.to_numpy()
+    fl = np.flatnonzero(s.parts.kind == FLUID)[:5]
+    spots = [(x0 - 0.5 * l0, -0.3 * l0, -0.7), (x1 + 0.9 * l0, -0.1 * l0, 0.4),
+             (0.5 * (x0 + x1), -0.25 * l0, -1.0), (x0 - 1.5 * l0, -0.3 * l0, -0.7), (x0, 0.2 * l0, -0.7)]
+    for i, (px, py, vy) in zip(fl, spots):
+        x[i, 0], x[i, 1] = px, py
+        v[i, 0], v[i, 1] = 0.25, vy
+    s.x.from_numpy(x)
+    s.v.from_numpy(v)
+    s._seal_slot()
+    xs, vs = s.x.to_numpy(), s.v.to_numpy()
+    for i, (px, py, vy) in zip(fl[:3], spots[:3]):        # in the band, below the floor: put back
+        assert xs[i, 1] == -py and xs[i, 0] == px
+        assert vs[i, 1] == max(vy, 0.0) and vs[i, 0] == 0.25
+    for i in fl[3:]:                                      # outside the band, or above the floor: untouched
+        np.testing.assert_array_equal(xs[i], x[i])
+        np.testing.assert_array_equal(vs[i], v[i])
+    others = np.setdiff1d(np.arange(len(x)), fl)
+    np.testing.assert_array_equal(xs[others], x[others])
+
+
+def test_sealed_slot_keeps_the_water_above_the_floor_through_the_withdrawal():
+    """The main job's scene at l0 = 0.004 with T = 0.4 s, to t = 0.3 s (the plate at its fastest at
+    0.2 s): with the slot sealed no fluid particle is ever below the floor at the plate's seams,
+    read after every step, and none has left the tank. Without the seal water runs down the seam at
+    the plate's upstream face from t = 0.14 s in this scene (docs/model.md, The dam's slot)."""
+    from taichi_mps.core.kinds import FLUID
+    s = MPSSolver(case_file("gradual_dam_2d", **{"domain.l0": 0.004, "dam.T": 0.4, "dam.seal": True}))
+    fl = s.parts.kind == FLUID
+    lo, hi = s.case.dam.x - s.case.domain.l0, s.case.dam_face_x + s.case.domain.l0
+    worst = 0.0
+    while s.t < 0.3:
+        out = s.step()
+        x = s.x.to_numpy()[fl]
+        band = (x[:, 0] >= lo) & (x[:, 0] <= hi)
+        worst = min(worst, float(x[band, 1].min(initial=0.0)))
+        assert out["n_escaped"] == 0
+    assert worst >= 0.0

@@ -82,7 +82,10 @@ class Constants:
     # ---- scene
     has_dam: bool
     has_probes: bool
-    x_face: float            # the dam's upstream face (0 without a dam)
+    x_face: float            # the dam's downstream face, the discharge section (0 without a dam)
+    dam_seal: bool           # dam.seal: no fluid below the floor at the plate's slot
+    slot_lo: float           # the slot's band, [dam.x - l0, x_face + l0] (0 without a dam)
+    slot_hi: float
     band: float              # the discharge band's half width [m]
     sink: float              # the wall's thickness: a dam particle below -sink has left
 
@@ -137,5 +140,8 @@ class Constants:
             shifting=m.shifting,
             has_dam=case.dam is not None, has_probes=len(case.probes) > 0,
             x_face=case.dam_face_x if case.dam is not None else 0.0,
+            dam_seal=case.dam is not None and case.dam.seal,
+            slot_lo=case.dam.x - l0 if case.dam is not None else 0.0,
+            slot_hi=case.dam_face_x + l0 if case.dam is not None else 0.0,
             band=case.output.discharge_band * l0, sink=case.wall_thickness,
         )

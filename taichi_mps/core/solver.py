@@ -6,7 +6,8 @@
 2. predictor u* = u + dt (nu lap u + g), r* = r + dt u*; the dam follows its prescribed motion;
 3. number density n*, divergence of u*, F vector and free-surface flags at r*;
 4. assemble and solve the mixed-source PPE (eq. 7) by PCG (SSOR, multigrid or Jacobi);
-5. corrector u = u* - dt/rho grad P, r = r* + dt (u - u*); collisions; escapes; measures.
+5. corrector u = u* - dt/rho grad P, r = r* + dt (u - u*); collisions; the dam's sealed slot; escapes;
+   measures.
 
 Stages a scene does not need (dam motion, probes, discharge) are compiled out with
 ``ti.static`` flags; ``stage_names`` lists what a scene runs.
@@ -259,6 +260,8 @@ class MPSSolver:
             work["corrector"] += ", discharge"
         if self.const.collision:
             work["corrector"] += ", collisions"
+        if self.const.dam_seal:
+            work["corrector"] += ", sealed slot"
         return {k: work[k] for k in self.stage_names}
 
     # ================================================================== neighbour sums
@@ -1054,6 +1057,20 @@ class MPSSolver:
                     self.div_left[i] = self.const.c_grad * self.nsum(i, self.const.re_n, 0.0, self._pair_div_v)
 
     @ti.kernel
+    def _seal_slot(self):
+        """dam.seal: the plate slides through a sealed slot in the floor. A fluid particle below the
+        floor's surface (y < 0) with x in [dam.x - l0, x_face + l0] (the plate's span and the seams at
+        its faces) is put back at its mirror image, y -> -y, and its downward velocity is removed,
+        u_y -> max(u_y, 0): water that follows the sinking plate stops at the floor."""
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            if self.active[i] and self.kind[i] == FLUID:
+                xi = self.x[i]
+                if xi[1] < 0.0 and xi[0] >= self.const.slot_lo and xi[0] <= self.const.slot_hi:
+                    self.x[i][1] = -xi[1]
+                    self.v[i][1] = ti.max(self.v[i][1], 0.0)
+
+    @ti.kernel
     def _check_and_measure(self, x_face_: ti.f64):
         """NaN/Inf and escape checks, then the step's measures: the largest speed and |p|, the
         surface and fluid counts, the mean n*, and at a dam the volume downstream and the flux."""
@@ -1224,12 +1241,14 @@ class MPSSolver:
         return iters, res, conv
 
     def corrector(self, dt):
-        """u = u* - dt/rho grad P (eq. 4), then the collisions and shifting selected, then the checks and
-        the step's measures."""
+        """u = u* - dt/rho grad P (eq. 4), then the collisions and shifting selected, the dam's sealed
+        slot (dam.seal), then the checks and the step's measures."""
         self._correct(dt)
         if (self.const.collision and not self.const.collide_early) or self.const.shifting > 0.0 \
                 or self.const.div_relax < 1.0:
             self._collide_and_shift(dt)
+        if self.const.dam_seal:
+            self._seal_slot()
         self._check_and_measure(self.const.x_face)
 
     def probes(self):
