@@ -156,9 +156,9 @@ def test_sealed_slot_mirrors_water_below_the_floor_at_the_plate(name):
     s.v.from_numpy(v)
     s._seal_slot()
     xs, vs = s.x.to_numpy(), s.v.to_numpy()
-    for i, (px, py, vy) in zip(fl[:3], spots[:3]):        # in the band, below the floor: put back
-        assert xs[i, 1] == -py and xs[i, 0] == px
-        assert vs[i, 1] == max(vy, 0.0) and vs[i, 0] == 0.25
+    for i in fl[:3]:                                      # in the band, below the floor: put back
+        assert xs[i, 1] == -x[i, 1] and xs[i, 0] == x[i, 0]  # (x, v as stored, in the case's precision)
+        assert vs[i, 1] == max(v[i, 1], 0) and vs[i, 0] == v[i, 0]
     for i in fl[3:]:                                      # outside the band, or above the floor: untouched
         np.testing.assert_array_equal(xs[i], x[i])
         np.testing.assert_array_equal(vs[i], v[i])
