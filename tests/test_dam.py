@@ -183,3 +183,19 @@ def test_sealed_slot_keeps_the_water_above_the_floor_through_the_withdrawal():
         worst = min(worst, float(x[band, 1].min(initial=0.0)))
         assert out["n_escaped"] == 0
     assert worst >= 0.0
+
+
+def test_sealed_plate_below_the_floor_is_at_rest():
+    """dam.seal, exact: the plate's particles below the floor stand in for the floor, so their
+    velocity (v and u*) is zero, while those above it keep the prescribed -V_d(t) (eq. 9)."""
+    s = MPSSolver(case_file("gradual_dam_2d", **{"domain.l0": 0.01, "dam.T": 0.01, "dam.seal": True}))
+    for _ in range(30):                  # mid-withdrawal: part of the plate is below the floor
+        s.step()
+    dam = s.parts.is_dam & s.active.to_numpy().astype(bool)
+    y = s.x.to_numpy()[dam, 1]
+    for f in (s.v, s.vstar):
+        vy = f.to_numpy()[dam, 1]
+        assert (y < 0).any() and (y >= 0).any()
+        np.testing.assert_array_equal(vy[y < 0], 0.0)
+        np.testing.assert_allclose(vy[y >= 0], -s.dam.speed(s.t), rtol=1e-12)
+        assert s.dam.speed(s.t) > 0

@@ -431,6 +431,11 @@ class MPSSolver:
                             if self.x[i][1] < 0.0 and self.kind[i] == WALL:
                                 # sunk below the floor, it stands in for the floor there
                                 self.wnrm[i] = ti.Vector.unit(self.dim, 1, self.real)
+                        if ti.static(self.const.dam_seal):
+                            if self.x[i][1] < 0.0:
+                                # dam.seal: the part below the floor stands in for the floor, at rest
+                                self.v[i][1] = 0.0
+                                self.vstar[i][1] = 0.0
                         if self.x[i][1] < -self.const.sink:
                             self.active[i] = 0
 
@@ -1058,7 +1063,8 @@ class MPSSolver:
 
     @ti.kernel
     def _seal_slot(self):
-        """dam.seal: the plate slides through a sealed slot in the floor. A fluid particle below the
+        """dam.seal: the plate slides through a sealed slot in the floor (its part below the floor is at
+        rest, set in _predict, as the floor it stands in for). A fluid particle below the
         floor's surface (y < 0) with x in [dam.x - l0, x_face + l0] (the plate's span and the seams at
         its faces) is put back at its mirror image, y -> -y, and its downward velocity is removed,
         u_y -> max(u_y, 0): water that follows the sinking plate stops at the floor."""
