@@ -9,36 +9,32 @@ count, the share with P = 0 (free surface or zeroed tension: Dirichlet particles
 their median number density n/n0 (from the snapshot's positions, every kind within re_n, kernel eq. 3)
 and their mean P, beside the mean P of the wall particles within 2 l0 behind the same face span and the
 sensor's raw reading, all in rho g H. The run needs snapshots (output.frames_every) at the times asked."""
-import csv
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from taichi_mps.case import load_case
+from taichi_mps.analysis.report import Run
 from taichi_mps.core.operators import n0_lattice, weight
 
-run = Path(sys.argv[1])
+run = Run(sys.argv[1])
 name = sys.argv[2] if len(sys.argv) > 2 else "P1"
 t0, t1 = (float(sys.argv[3]), float(sys.argv[4])) if len(sys.argv) > 4 else (2.3, 3.8)
-case = load_case(run / "case.toml")
+case = run.case
 probe = next(p for p in case.probes if p.name == name)
 if probe.size <= 0:
     sys.exit(f"probe {name} has no sensor size (probes.size = 0)")
 l0, re = case.domain.l0, case.model.re_n * case.domain.l0
-H = max(w.max[1] for w in case.water)
+H = case.water_height
 tau, rgh = math.sqrt(case.fluid.gravity / H), case.rho_g_h
 face = probe.position[0]
 side = 1.0 if face > 0.5 * case.domain.tank_length else -1.0      # +1: the wall lies at x > face
 n0 = n0_lattice(case.domain.dim, re, l0)
-rows = list(csv.reader(open(run / "probes.csv")))
-col = rows[0].index(f"{name}_raw")
-sig = np.array([[float(r[0]), float(r[col])] for r in rows[1:]])
+sig_t, sig_raw = run.probe(name, filtered=False)
 print(f"{name}: face x = {face} m, centre y = {probe.position[1]} m, size {probe.size} m; l0 = {l0} m, H = {H} m")
 print("t√(g/H)  fluid  P=0   n/n0   fluid P  wall P  sensor raw   [P in ρgH]")
-for f in sorted((run / "snapshots").glob("*.npz")):
+for f in run.snaps:
     z = np.load(f)
     ts = float(z["t"]) * tau
     if not t0 <= ts <= t1:
@@ -52,9 +48,9 @@ for f in sorted((run / "snapshots").glob("*.npz")):
     tree = cKDTree(x)
     n = [weight(np.linalg.norm(x[[j for j in tree.query_ball_point(x[i], re) if j != i]] - x[i], axis=1), re).sum() / n0
          for i in band]
-    k = min(np.searchsorted(sig[:, 0], float(z["t"])), len(sig) - 1)
+    k = min(np.searchsorted(sig_t, float(z["t"])), len(sig_t) - 1)
+    tail = f"{(p[wall].mean() if wall.any() else 0) / rgh:7.3f} {sig_raw[k] / rgh:9.3f}"
     if len(band):
-        print(f"{ts:7.2f} {len(band):6d} {np.mean(p[band] == 0):5.2f} {np.median(n):6.2f} {p[band].mean() / rgh:8.3f} "
-              f"{(p[wall].mean() if wall.any() else 0) / rgh:7.3f} {sig[k, 1] / rgh:9.3f}")
+        print(f"{ts:7.2f} {len(band):6d} {np.mean(p[band] == 0):5.2f} {np.median(n):6.2f} {p[band].mean() / rgh:8.3f} {tail}")
     else:
-        print(f"{ts:7.2f} {0:6d}     –      –        –  {(p[wall].mean() if wall.any() else 0) / rgh:7.3f} {sig[k, 1] / rgh:9.3f}")
+        print(f"{ts:7.2f} {0:6d}     –      –        –  {tail}")

@@ -174,7 +174,7 @@ def test_sealed_slot_keeps_the_water_above_the_floor_through_the_withdrawal():
     from taichi_mps.core.kinds import FLUID
     s = MPSSolver(case_file("gradual_dam_2d", **{"domain.l0": 0.004, "dam.T": 0.4, "dam.seal": True}))
     fl = s.parts.kind == FLUID
-    lo, hi = s.case.dam.x - s.case.domain.l0, s.case.dam_face_x + s.case.domain.l0
+    lo, hi = s.const.slot_lo, s.const.slot_hi
     worst = 0.0
     while s.t < 0.3:
         out = s.step()

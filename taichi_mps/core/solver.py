@@ -427,13 +427,13 @@ class MPSSolver:
                         self.x[i][1] = self.x0[i][1] - drop_new
                         self.v[i][1] = -speed_new
                         self.vstar[i][1] = -speed_new
-                        if ti.static(self.const.wall_div_normal):
-                            if self.x[i][1] < 0.0 and self.kind[i] == WALL:
-                                # sunk below the floor, it stands in for the floor there
-                                self.wnrm[i] = ti.Vector.unit(self.dim, 1, self.real)
-                        if ti.static(self.const.dam_seal):
-                            if self.x[i][1] < 0.0:
-                                # dam.seal: the part below the floor stands in for the floor, at rest
+                        if self.x[i][1] < 0.0:
+                            # sunk below the floor, it stands in for the floor there: its normal,
+                            # and with dam.seal its rest
+                            if ti.static(self.const.wall_div_normal):
+                                if self.kind[i] == WALL:
+                                    self.wnrm[i] = ti.Vector.unit(self.dim, 1, self.real)
+                            if ti.static(self.const.dam_seal):
                                 self.v[i][1] = 0.0
                                 self.vstar[i][1] = 0.0
                         if self.x[i][1] < -self.const.sink:
