@@ -85,7 +85,7 @@ class Dam:
     height: float = _opt(0.2, lo=0.0, lo_open=True, doc="dam height H_d [m]")
     T: float = _opt(0.2, lo=0.0, doc="withdrawal time [s]; 0 removes the dam at t = 0")
     zdd: float = _opt(-1.0, doc="crest drop ZDD over T [m]; negative means = height")
-    seal: bool = _opt(False, doc="the plate slides through a sealed slot in the floor: its part below the floor "
+    seal: bool = _opt(True, doc="the plate slides through a sealed slot in the floor: its part below the floor "
                                  "stands in for the floor at rest (zero velocity), and a fluid particle found below "
                                  "the floor's surface (y < 0) within l0 of the plate's faces is put back at its "
                                  "mirror image above the floor, its downward velocity removed; off, water can run "
