@@ -168,11 +168,13 @@ def test_sealed_slot_mirrors_water_below_the_floor_at_the_plate(name):
 
 def test_sealed_slot_keeps_the_water_above_the_floor_through_the_withdrawal():
     """The main job's scene at l0 = 0.004 with T = 0.4 s, to t = 0.3 s (the plate at its fastest at
-    0.2 s): with the slot sealed no fluid particle is ever below the floor at the plate's seams,
-    read after every step, and none has left the tank. Without the seal water runs down the seam at
-    the plate's upstream face from t = 0.14 s in this scene (docs/model.md, The dam's slot)."""
+    0.2 s), with the defaults, which seal the slot: no fluid particle is ever below the floor at the
+    plate's seams, read after every step, and none has left the tank. With dam.seal = false water
+    runs down the seam at the plate's upstream face from t = 0.14 s in this scene (docs/model.md,
+    The dam's slot)."""
     from taichi_mps.core.kinds import FLUID
-    s = MPSSolver(case_file("gradual_dam_2d", **{"domain.l0": 0.004, "dam.T": 0.4, "dam.seal": True}))
+    s = MPSSolver(case_file("gradual_dam_2d", **{"domain.l0": 0.004, "dam.T": 0.4}))
+    assert s.const.dam_seal
     fl = s.parts.kind == FLUID
     lo, hi = s.const.slot_lo, s.const.slot_hi
     worst = 0.0
