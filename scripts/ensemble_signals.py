@@ -16,11 +16,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from taichi_mps.analysis.report import Run  # noqa: E402
+from taichi_mps.apps.ensemble import _member_key  # noqa: E402
 
 
 def member_dirs(ens, T):
-    return sorted(d for d in Path(ens).glob(f"dam.T={T:g},water.seed=*") if d.is_dir()
-                  and (d / "probes.csv").is_file())
+    """The member runs of withdrawal time T, named as the ensemble names them."""
+    keys = {d: _member_key(d.name) for d in Path(ens).iterdir() if d.is_dir() and (d / "probes.csv").is_file()}
+    return sorted((d for d, k in keys.items() if k is not None and k[0] != "" and float(k[0]) == T),
+                  key=lambda d: keys[d][1])
 
 
 def main(argv):

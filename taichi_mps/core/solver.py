@@ -425,8 +425,7 @@ class MPSSolver:
                     if self.is_dam[i]:
                         # dam stage: prescribed motion, exact crest drop (eq. 9)
                         self.x[i][1] = self.x0[i][1] - drop_new
-                        self.v[i][1] = -speed_new
-                        self.vstar[i][1] = -speed_new
+                        vy = -speed_new
                         if self.x[i][1] < 0.0:
                             # sunk below the floor, it stands in for the floor there: its normal,
                             # and with dam.seal its rest
@@ -434,8 +433,9 @@ class MPSSolver:
                                 if self.kind[i] == WALL:
                                     self.wnrm[i] = ti.Vector.unit(self.dim, 1, self.real)
                             if ti.static(self.const.dam_seal):
-                                self.v[i][1] = 0.0
-                                self.vstar[i][1] = 0.0
+                                vy = 0.0
+                        self.v[i][1] = vy
+                        self.vstar[i][1] = vy
                         if self.x[i][1] < -self.const.sink:
                             self.active[i] = 0
 
