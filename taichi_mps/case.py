@@ -207,6 +207,11 @@ class Model:
                                 doc="pair weight g(r) of the gradient C sum (P_j + P_i) r_ij g(r): 'paper' = "
                                     "W(r)/r^2 within re_n (eq. 4, C = D/n0); 'sqrt' = sqrt(re_grad/r - 1)/r within "
                                     "re_grad, C from the lattice (linear fields exact), stable on a loaded lattice")
+    gradient_self: float = _opt(1.0, lo=-1.0, hi=1.0,
+                                doc="'sum' gradient as C (sum P_j r_ij g(r) + s P_i sum r_ij g(r)), s this: 1 = eq. 4 "
+                                    "(P_j + P_i); 0 = the neighbours' pressures alone, so a particle's own pressure "
+                                    "exerts no force on it where its neighbourhood is one-sided (under the surface); "
+                                    "-1 = the difference form (P_j - P_i)")
     re_grad: float = _opt(2.3, lo=1.0, hi=4.0, doc="radius of the 'sqrt' gradient weight [l0]")
     surface_gradient: str = _opt("plain", choices=("plain", "mirror"),
                                  doc="gradient of a free-surface particle: 'plain' = the same sum as inside (its "
@@ -517,6 +522,9 @@ def _check_geometry(case: Case) -> None:
     if case.model.surface_n_low > case.model.surface_n_high:
         raise CaseError(f"model.surface_n_low = {case.model.surface_n_low}: expected <= "
                         f"model.surface_n_high = {case.model.surface_n_high}")
+    if case.model.gradient_self != 1.0 and case.model.gradient != "sum":
+        raise CaseError(f"model.gradient_self = {case.model.gradient_self}: it scales the 'sum' gradient's own-pressure "
+                        f"term, expected 1.0 with model.gradient = {case.model.gradient!r}")
     if case.model.re_n > case.model.re_lap:
         raise CaseError(f"model.re_n = {case.model.re_n}: expected <= model.re_lap = {case.model.re_lap}")
     names = [p.name for p in case.probes]

@@ -141,6 +141,46 @@ def test_mirror_surface_gradient_holds_the_top_layer_of_a_hydrostatic_block(prec
                                rtol=rtol, atol=rtol * rho_g)
 
 
+@pytest.mark.parametrize("precision, rtol", [("f64", 1e-9), ("f32", 1e-4)])
+def test_gradient_self_term_scales_a_particles_own_pressure_under_the_surface(precision, rtol):
+    """model.gradient_self = s: the 'sum' gradient is C (sum P_j r_ij g + s P_i sum r_ij g). On a
+    lattice block with P = rho g (y_top - y), an interior particle (full neighbourhood, sum r_ij g = 0)
+    reads exactly -rho g for every s. A particle of the row under the top one misses its neighbours
+    two rows up, so sum r_ij g points down; its gradient differs from the s = 0 one by exactly
+    s C P_i sum r_ij g, the lattice sum computed here in numpy. Tolerance: round-off of the lattice
+    sums (f32: 1e-4)."""
+    from taichi_mps.core.operators import gradient_constant, gradient_weight, lattice_offsets
+    rho_g = 1000.0 * 9.81
+    grads = {}
+    for sv in (1.0, 0.5, 0.0):
+        case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__gradient_self=sv, solver__cg_tol=1e-6,
+                          solver__precision=precision)
+        s = MPSSolver(case)
+        x, l0 = s.parts.x, s.l0
+        fl = s.parts.kind == 0
+        y_top = x[fl, 1].max()
+        P = np.where(fl, rho_g * (y_top - x[:, 1]), 0.0)
+        grad = s.gradient_at_rest(P)
+        inner = interior(s, 2.4 * l0)
+        assert inner.sum() > 100
+        np.testing.assert_allclose(grad[inner], np.broadcast_to([0.0, -rho_g], grad[inner].shape),
+                                   rtol=rtol, atol=rtol * rho_g)
+        second = fl & (np.abs(x[:, 1] - (y_top - l0)) < 0.25 * l0) & (x[:, 0] > 0.1 + 2.4 * l0) \
+            & (x[:, 0] < 0.3 - 2.4 * l0)
+        assert second.sum() == 16
+        grads[sv] = (grad[second], P[second])
+    re = case.model.re_grad
+    d = lattice_offsets(2, re, 1.0)
+    d = d[d[:, 1] <= 1.0]                                   # the row above is the top row; none beyond
+    r = np.linalg.norm(d, axis=1)
+    b = gradient_constant(2, "sqrt", re) / l0 * (d * gradient_weight("sqrt", r, re)[:, None]).sum(axis=0)
+    assert b[1] < 0 and abs(b[0]) < 1e-12
+    g0, p_i = grads[0.0]
+    for sv in (1.0, 0.5):
+        np.testing.assert_allclose(grads[sv][0] - g0, sv * p_i[:, None] * b[None, :], rtol=10 * rtol,
+                                   atol=rtol * rho_g)
+
+
 def test_lagged_surface_pressure_puts_the_zero_half_a_spacing_above_the_top_layer():
     """model.surface_pressure = 'lagged' on a lattice block at rest whose pressure is
     rho g (y_top + l0/2 - y) (zero at the water's surface, half a spacing above the top layer's

@@ -66,6 +66,7 @@ class Constants:
     interior_min: int        # surface if fewer interior fluid neighbours than this (0: off)
     # ---- pressure gradient
     gradient_min: bool
+    grad_self: float         # s of the 'sum' gradient's own-pressure term s P_i sum r_ij g(r)
     gradient_corrected: bool
     corr_repel: bool
     surface_mirror: bool
@@ -128,6 +129,7 @@ class Constants:
             count_low=m.surface_count * max_lattice_neighbours(D, m.re_n, 1.0),
             interior_min=m.surface_interior_min,
             gradient_min=m.gradient == "min",
+            grad_self=m.gradient_self,
             gradient_corrected=m.gradient in ("corrected", "corrected_min"),
             corr_repel=m.gradient == "corrected_min",
             surface_mirror=m.surface_gradient == "mirror",

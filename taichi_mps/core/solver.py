@@ -821,7 +821,8 @@ class MPSSolver:
 
     @ti.func
     def _grad_p(self, i):
-        """Pressure gradient at particle i. 'sum', eq. (4): D/n0 sum (P_j + P_i) r_ij W / r^2;
+        """Pressure gradient at particle i. 'sum', eq. (4): D/n0 sum (P_j + P_i) r_ij W / r^2 (with
+        model.gradient_self = s: C (sum P_j r_ij g + s P_i sum r_ij g), the particle's own pressure scaled);
         'min' (Koshizuka): D/n0 sum (P_j - Pmin_i) r_ij W / r^2, Pmin_i the least P over i and
         its neighbours. Negative pressures are clipped to 0; dummies take no part.
         'corrected': M_i^-1 sum (P_j - P_i) r_ij g(r), M_i = sum r_ij (x) r_ij g(r) over the neighbours
@@ -880,6 +881,8 @@ class MPSSolver:
         g = ti.Vector.zero(self.real, self.dim)
         pi = ti.max(self.p[i], 0.0)
         offset = pi
+        if ti.static(self.const.grad_self != 1.0):
+            offset = self.const.grad_self * pi
         if ti.static(self.const.gradient_min):
             offset = -ti.min(pi, self.nmin(i, self.const.re_grad, 1e30, self._pair_pmin))
         both = self.nsum(i, self.const.re_grad, ti.Vector.zero(self.real, 2 * self.dim), self._pair_grad_shape)
