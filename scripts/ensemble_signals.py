@@ -6,6 +6,7 @@ One panel per ensemble directory (as `taichi-mps ensemble` writes it): the membe
 between t = T0 and T1 for withdrawal time T, and their mean on a common 0.5 ms grid. Prints, per
 ensemble, the mean signal's largest value, its average over the middle of the window and the rms
 of the members about it there (the oscillation that the first peak rides on)."""
+import json
 import sys
 from pathlib import Path
 
@@ -19,9 +20,17 @@ from taichi_mps.analysis.report import Run  # noqa: E402
 from taichi_mps.apps.ensemble import _member_key  # noqa: E402
 
 
+def _completed(d):
+    try:
+        return json.loads((d / "summary.json").read_text()).get("status") == "completed"
+    except (OSError, ValueError):
+        return False
+
+
 def member_dirs(ens, T):
-    """The member runs of withdrawal time T, named as the ensemble names them."""
-    keys = {d: _member_key(d.name) for d in Path(ens).iterdir() if d.is_dir() and (d / "probes.csv").is_file()}
+    """The completed member runs of withdrawal time T, named as the ensemble names them (a member
+    still running, or stopped part-way and checkpointed, is left out)."""
+    keys = {d: _member_key(d.name) for d in Path(ens).iterdir() if d.is_dir() and _completed(d)}
     return sorted((d for d, k in keys.items() if k is not None and k[0] != "" and float(k[0]) == T),
                   key=lambda d: keys[d][1])
 
