@@ -1,4 +1,4 @@
-"""Filtered P1 of every member of one or more ensembles, with the ensemble-mean signal.
+"""Filtered P1 of every completed member of one or more ensembles, with the ensemble-mean signal.
 
     python scripts/ensemble_signals.py OUT.png T T0 T1 ENSEMBLE_DIR[@LABEL] [ENSEMBLE_DIR[@LABEL] ...]
 
@@ -6,7 +6,6 @@ One panel per ensemble directory (as `taichi-mps ensemble` writes it): the membe
 between t = T0 and T1 for withdrawal time T, and their mean on a common 0.5 ms grid. Prints, per
 ensemble, the mean signal's largest value, its average over the middle of the window and the rms
 of the members about it there (the oscillation that the first peak rides on)."""
-import json
 import sys
 from pathlib import Path
 
@@ -18,13 +17,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from taichi_mps.analysis.report import Run  # noqa: E402
 from taichi_mps.apps.ensemble import _member_key  # noqa: E402
+from taichi_mps.io.files import load_summary  # noqa: E402
 
 
 def _completed(d):
-    try:
-        return json.loads((d / "summary.json").read_text()).get("status") == "completed"
-    except (OSError, ValueError):
+    """Whether the member run in d ended as completed and wrote its probes."""
+    if not (d / "probes.csv").is_file() or not (d / "summary.json").is_file():
         return False
+    return load_summary(d / "summary.json").get("status") == "completed"
 
 
 def member_dirs(ens, T):

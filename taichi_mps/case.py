@@ -209,9 +209,10 @@ class Model:
                                     "re_grad, C from the lattice (linear fields exact), stable on a loaded lattice")
     gradient_self: float = _opt(1.0, lo=-1.0, hi=1.0,
                                 doc="'sum' gradient as C (sum P_j r_ij g(r) + s P_i sum r_ij g(r)), s this: 1 = eq. 4 "
-                                    "(P_j + P_i); 0 = the neighbours' pressures alone, so a particle's own pressure "
-                                    "exerts no force on it where its neighbourhood is one-sided (under the surface); "
-                                    "-1 = the difference form (P_j - P_i)")
+                                    "(P_j + P_i); 0 = the neighbours' pressures alone; -1 = the difference form "
+                                    "(P_j - P_i). The own term acts where sum r_ij g(r) != 0: at and under the free "
+                                    "surface, and wherever the particles are off the lattice (there it is the pair "
+                                    "repulsion that keeps them apart)")
     re_grad: float = _opt(2.3, lo=1.0, hi=4.0, doc="radius of the 'sqrt' gradient weight [l0]")
     surface_gradient: str = _opt("plain", choices=("plain", "mirror"),
                                  doc="gradient of a free-surface particle: 'plain' = the same sum as inside (its "
