@@ -17,20 +17,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from taichi_mps.analysis.report import Run  # noqa: E402
 from taichi_mps.apps.ensemble import _member_key  # noqa: E402
-from taichi_mps.io.files import load_summary  # noqa: E402
-
-
-def _completed(d):
-    """Whether the member run in d ended as completed and wrote its probes."""
-    if not (d / "probes.csv").is_file() or not (d / "summary.json").is_file():
-        return False
-    return load_summary(d / "summary.json").get("status") == "completed"
+from taichi_mps.apps.sweep import is_finished  # noqa: E402
 
 
 def member_dirs(ens, T):
     """The completed member runs of withdrawal time T, named as the ensemble names them (a member
     still running, or stopped part-way and checkpointed, is left out)."""
-    keys = {d: _member_key(d.name) for d in Path(ens).iterdir() if d.is_dir() and _completed(d)}
+    keys = {d: _member_key(d.name) for d in Path(ens).iterdir() if d.is_dir() and is_finished(d) and (d / "probes.csv").is_file()}
     return sorted((d for d, k in keys.items() if k is not None and k[0] != "" and float(k[0]) == T),
                   key=lambda d: keys[d][1])
 

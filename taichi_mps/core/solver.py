@@ -880,9 +880,7 @@ class MPSSolver:
     def _lattice_gradient(self, i):
         g = ti.Vector.zero(self.real, self.dim)
         pi = ti.max(self.p[i], 0.0)
-        offset = pi
-        if ti.static(self.const.grad_self != 1.0):
-            offset = self.const.grad_self * pi
+        offset = self.const.grad_self * pi     # model.gradient_self: 1 = eq. 4
         if ti.static(self.const.gradient_min):
             offset = -ti.min(pi, self.nmin(i, self.const.re_grad, 1e30, self._pair_pmin))
         both = self.nsum(i, self.const.re_grad, ti.Vector.zero(self.real, 2 * self.dim), self._pair_grad_shape)
