@@ -36,6 +36,10 @@ def _opt(default, *, lo=None, hi=None, lo_open=False, hi_open=False, choices=Non
 
 REQUIRED = object()
 
+# The 'sqrt' gradient's radius per dimension [l0] where model.re_grad = 0: the loaded square lattice is
+# stable at 2.3 and the cubic one at 2.48, where 2.3 has a growing shear mode (docs/pressure.md, 3D).
+RE_GRAD_STABLE = {2: 2.3, 3: 2.48}
+
 
 @dataclass(frozen=True)
 class Domain:
@@ -207,19 +211,22 @@ class Model:
                                 doc="pair weight g(r) of the gradient C sum (P_j + P_i) r_ij g(r): 'paper' = "
                                     "W(r)/r^2 within re_n (eq. 4, C = D/n0); 'sqrt' = sqrt(re_grad/r - 1)/r within "
                                     "re_grad, C from the lattice (linear fields exact), stable on a loaded lattice")
-    gradient_self: float = _opt(1.0, lo=-1.0, hi=1.0,
+    gradient_self: float = _opt(0.5, lo=-1.0, hi=1.0,
                                 doc="'sum' gradient as C (sum P_j r_ij g(r) + s P_i sum r_ij g(r)), s this: 1 = eq. 4 "
                                     "(P_j + P_i); 0 = the neighbours' pressures alone; -1 = the difference form "
                                     "(P_j - P_i). The own term acts where sum r_ij g(r) != 0: at and under the free "
                                     "surface, and wherever the particles are off the lattice (there it is the pair "
-                                    "repulsion that keeps them apart)")
-    re_grad: float = _opt(2.3, lo=1.0, hi=4.0, doc="radius of the 'sqrt' gradient weight [l0]")
+                                    "repulsion that keeps them apart). The other gradients have no such term: with "
+                                    "them s stays at its default")
+    re_grad: float = _opt(0.0, lo=0.0, hi=4.0,
+                          doc="radius of the 'sqrt' gradient weight [l0]; 0 = the dimension's: 2.3 in 2D, 2.48 in 3D, "
+                              "radii at which the loaded square and cubic lattices are stable")
     surface_gradient: str = _opt("plain", choices=("plain", "mirror"),
                                  doc="gradient of a free-surface particle: 'plain' = the same sum as inside (its "
                                      "missing half neighbourhood halves the normal component); 'mirror' = the normal "
                                      "component (along F, eq. 8) doubled, as mirrored neighbours beyond the surface "
                                      "would give (with 'sum' and 'min')")
-    surface_pressure: str = _opt("zero", choices=("zero", "lagged"),
+    surface_pressure: str = _opt("lagged", choices=("zero", "lagged"),
                                  doc="value of a free-surface (Dirichlet) fluid particle: 'zero' = P = 0 at its "
                                      "centre (the paper's); 'lagged' = P = (l0/2) max(0, -dP/dy), dP/dy its own "
                                      "pressure gradient from the last step's pressures: the zero of the pressure "
@@ -336,6 +343,13 @@ class Case:
     def acoustic_length(self) -> float:
         """The bulk viscosity's length l = model.acoustic_damping H [m] (zeta = rho c l)."""
         return self.model.acoustic_damping * self.water_height
+
+    @property
+    def re_grad(self) -> float:
+        """The 'sqrt' gradient weight's radius [l0]: model.re_grad, or where that is 0 the dimension's
+        RE_GRAD_STABLE (2.3 on the square lattice, 2.48 on the cubic), a radius at which the lattice
+        loaded by the pressure has no growing shear mode (operators.lattice_shear_stiffness)."""
+        return self.model.re_grad or RE_GRAD_STABLE[self.domain.dim]
 
     @property
     def entry_relaxation(self) -> float:
@@ -523,9 +537,13 @@ def _check_geometry(case: Case) -> None:
     if case.model.surface_n_low > case.model.surface_n_high:
         raise CaseError(f"model.surface_n_low = {case.model.surface_n_low}: expected <= "
                         f"model.surface_n_high = {case.model.surface_n_high}")
-    if case.model.gradient_self != 1.0 and case.model.gradient != "sum":
+    s_default = Model.__dataclass_fields__["gradient_self"].default
+    if case.model.gradient_self != s_default and case.model.gradient != "sum":
         raise CaseError(f"model.gradient_self = {case.model.gradient_self}: it scales the 'sum' gradient's own-pressure "
-                        f"term, expected 1.0 with model.gradient = {case.model.gradient!r}")
+                        f"term, expected its default {s_default} with model.gradient = {case.model.gradient!r}")
+    if 0.0 < case.model.re_grad < 1.0:
+        raise CaseError(f"model.re_grad = {case.model.re_grad}: out of range, expected 0 (the dimension's radius) "
+                        f"or 1 <= re_grad <= 4")
     if case.model.re_n > case.model.re_lap:
         raise CaseError(f"model.re_n = {case.model.re_n}: expected <= model.re_lap = {case.model.re_lap}")
     names = [p.name for p in case.probes]

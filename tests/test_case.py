@@ -49,10 +49,12 @@ BAD = [
     ("precision", lambda s: s.replace("[time]", "[solver]\nprecision = \"f16\"\n\n[time]"), ["solver.precision", "'f16'"]),
     ("entry relaxation 0", lambda s: s.replace("[time]", "[model]\nentry_relaxation = 0.0\n\n[time]"),
      ["model.entry_relaxation", "0.0", "expected > 0"]),
-    ("gradient_self without sum", lambda s: s.replace("[time]", "[model]\ngradient = \"min\"\ngradient_self = 0.5\n\n[time]"),
-     ["model.gradient_self", "0.5", "'min'"]),
+    ("gradient_self without sum", lambda s: s.replace("[time]", "[model]\ngradient = \"min\"\ngradient_self = 0.25\n\n[time]"),
+     ["model.gradient_self", "0.25", "'min'"]),
     ("gradient_self out of range", lambda s: s.replace("[time]", "[model]\ngradient_self = 2.0\n\n[time]"),
      ["model.gradient_self", "2.0", "expected <= 1"]),
+    ("re_grad below one spacing", lambda s: s.replace("[time]", "[model]\nre_grad = 0.5\n\n[time]"),
+     ["model.re_grad", "0.5", "1 <= re_grad"]),
 ]
 
 

@@ -7,6 +7,8 @@ import pytest
 from taichi_mps.core.constants import BODY_FORCE_C, VISCOUS_SAFETY, Constants
 from taichi_mps.core.solver import MPSSolver
 
+from taichi_mps.case import case_from_dict
+
 from helpers import block_case
 
 
@@ -82,3 +84,25 @@ def test_scaled_artificial_viscosity_is_its_coefficient_times_l0_and_the_velocit
     coarse = Constants.of(block_case((0, 0), (0.1, 0.2), l0=0.01, model__artificial_viscosity_scaled=0.005))
     assert coarse.nu_art == pytest.approx(5 * expect, rel=1e-14)
     assert Constants.of(block_case((0, 0), (0.1, 0.2), l0=0.01)).nu_art == 2e-5
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_gradient_radius_is_the_dimensions_stable_one_unless_set(dim):
+    """model.re_grad = 0 (the default) takes the dimension's radius, 2.3 l0 on the square lattice and
+    2.48 l0 on the cubic: at it the uniformly loaded lattice has no growing mode, while the other
+    dimension's radius has one (operators.lattice_shear_stiffness, exact lattice sums); a radius set
+    in the case is kept."""
+    from taichi_mps.case import RE_GRAD_STABLE
+    from taichi_mps.core.operators import lattice_shear_stiffness
+    hi = (0.1,) * dim
+    k = Constants.of(case_from_dict({"domain": {"dim": dim, "l0": 0.01},
+                                     "water": [{"min": [0.0] * dim, "max": list(hi)}]}))
+    r = RE_GRAD_STABLE[dim]
+    assert r == {2: 2.3, 3: 2.48}[dim]
+    assert k.re_grad == pytest.approx(r * 0.01, rel=1e-15)
+    assert k.cutoff_l0 == pytest.approx(r + 0.5, rel=1e-15)
+    assert lattice_shear_stiffness(dim, "sqrt", r) > 0.005
+    assert lattice_shear_stiffness(dim, "sqrt", RE_GRAD_STABLE[5 - dim]) < -0.05
+    k26 = Constants.of(case_from_dict({"domain": {"dim": dim, "l0": 0.01}, "model": {"re_grad": 2.6},
+                                       "water": [{"min": [0.0] * dim, "max": list(hi)}]}))
+    assert k26.re_grad == pytest.approx(0.026, rel=1e-15)

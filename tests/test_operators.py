@@ -169,7 +169,7 @@ def test_gradient_self_term_scales_a_particles_own_pressure_under_the_surface(pr
             & (x[:, 0] < 0.3 - 2.4 * l0)
         assert second.sum() == 16
         grads[sv] = (grad[second], P[second])
-    re = case.model.re_grad
+    re = case.re_grad
     d = lattice_offsets(2, re, 1.0)
     d = d[d[:, 1] <= 1.0]                                   # the row above is the top row; none beyond
     r = np.linalg.norm(d, axis=1)
@@ -181,17 +181,20 @@ def test_gradient_self_term_scales_a_particles_own_pressure_under_the_surface(pr
                                    atol=rtol * rho_g)
 
 
-def test_lagged_surface_pressure_puts_the_zero_half_a_spacing_above_the_top_layer():
+@pytest.mark.parametrize("s_self", [1.0, 0.5])
+def test_lagged_surface_pressure_puts_the_zero_half_a_spacing_above_the_top_layer(s_self):
     """model.surface_pressure = 'lagged' on a lattice block at rest whose pressure is
     rho g (y_top + l0/2 - y) (zero at the water's surface, half a spacing above the top layer's
-    centres): each top-layer particle's Dirichlet value is (l0/2)(-dP/dy) of its own sum gradient.
-    On the half lattice below it that gradient is the lattice sum computed here in numpy (0.909 rho g
-    in 2D at re_grad = 2.3, where P = 0 on the top layer gives exactly rho g / 2), and the rows of
-    the layer below carry w P_s of those neighbours on their right-hand side. Tolerance: round-off
-    of the lattice sums."""
+    centres): each top-layer particle's Dirichlet value is (l0/2)(-dP/dy) of its own sum gradient
+    C sum (P_j + s P_i) r_ij g, s = model.gradient_self. On the half lattice below it that gradient is
+    the lattice sum computed here in numpy (0.909 rho g in 2D at re_grad = 2.3 with s = 1, where P = 0
+    on the top layer gives exactly rho g / 2; 0.807 rho g with s = 0.5), and the rows of the layer
+    below carry w P_s of those neighbours on their right-hand side. Tolerance: round-off of the
+    lattice sums."""
     from taichi_mps.core.operators import gradient_constant, gradient_weight, lattice_offsets
     rho_g = 1000.0 * 9.81
-    case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__surface_pressure="lagged")
+    case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__surface_pressure="lagged",
+                      model__gradient_self=s_self)
     s = MPSSolver(case)
     x, l0 = s.parts.x, s.l0
     fl = s.parts.kind == 0
@@ -201,17 +204,18 @@ def test_lagged_surface_pressure_puts_the_zero_half_a_spacing_above_the_top_laye
     s.assemble(s.dt)
     top = fl & (x[:, 1] > y_top - 0.5 * l0) & (x[:, 0] > 0.1 + 2.4 * l0) & (x[:, 0] < 0.3 - 2.4 * l0)
     assert top.sum() == 16
-    re = case.model.re_grad
+    re = case.re_grad
     d = lattice_offsets(2, re)
     below = d[:, 1] <= 0
     r = np.linalg.norm(d[below], axis=1)
     pj = 0.5 - d[below, 1]                          # P / (rho g l0) of the neighbours; 0.5 at the particle
-    dpdy = gradient_constant(2, "sqrt", re) * ((0.5 + pj) * d[below, 1] * gradient_weight("sqrt", r, re)).sum()
-    assert -0.95 < dpdy < -0.85
+    dpdy = gradient_constant(2, "sqrt", re) * ((0.5 * s_self + pj) * d[below, 1] * gradient_weight("sqrt", r, re)).sum()
+    assert dpdy == pytest.approx({1.0: -0.909, 0.5: -0.807}[s_self], abs=1e-3)
     np.testing.assert_allclose(s.p_surf.to_numpy()[top], 0.5 * l0 * rho_g * -dpdy, rtol=1e-9)
     # a row just under the top layer: its right-hand side exceeds the zero-surface model's by the
     # sum of w P_s over its Dirichlet neighbours
-    zero = MPSSolver(block_case([0.1, 0.1], [0.3, 0.3], l0=0.01))
+    zero = MPSSolver(block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__surface_pressure="zero",
+                                model__gradient_self=s_self))
     zero.p.from_numpy(s.p.to_numpy())
     zero.surface_at_rest()
     zero.assemble(zero.dt)
@@ -556,8 +560,9 @@ def test_quasi_compressibility_adds_its_memory_term_to_every_row():
     (P^n the hydrostatic start), kc = 1/((1 + kappa) c^2 dt^2); c = M sqrt(2 g H) with H = 0.2 m."""
     rows = {}
     for factor in (0.0, 10.0):
+        # surface 'zero': the lagged surface value follows the start's pressure, which the two differ in
         s = MPSSolver(block_case([0.1, 0.0], [0.3, 0.2], l0=0.01, model__sound_speed_factor=factor,
-                                 model__acoustic_damping=0.3))
+                                 model__acoustic_damping=0.3, model__surface_pressure="zero"))
         x = s.x.to_numpy()
         fl = s.parts.kind == 0
         x[fl, 0] = 0.2 + (x[fl, 0] - 0.2) * 1.02
@@ -578,7 +583,9 @@ def test_quasi_compressibility_adds_its_memory_term_to_every_row():
 def test_quasi_compressible_step_updates_the_equation_of_state_pressure(precision, rtol):
     """After a step, P^(n+1) = (Q + kappa P^n)/(1 + kappa) for every pressure unknown (Q the solved,
     corrector's pressure) and 0 for every other particle: exact to round-off (f64: 1e-12 relative; f32:
-    1e-5, a few ulps of its 6e-8 epsilon through one division, one product and one sum, with margin)."""
+    1e-5, a few ulps of its 6e-8 epsilon through one division, one product and one sum, with margin).
+    A particle that is not an unknown keeps its value: 0, or on the free surface its lagged Dirichlet
+    value (model.surface_pressure = 'lagged')."""
     s = MPSSolver(block_case([0.1, 0.0], [0.3, 0.2], l0=0.01, model__sound_speed_factor=10.0,
                              model__acoustic_damping=0.3, solver__precision=precision,
                              solver__cg_tol=1e-10 if precision == "f64" else 1e-6))
@@ -590,7 +597,8 @@ def test_quasi_compressible_step_updates_the_equation_of_state_pressure(precisio
     kap = 0.3 * 0.2 / (c * s.last["dt"])
     np.testing.assert_allclose(pth[rows], (q[rows] + kap * pn[rows]) / (1 + kap), rtol=rtol,
                                atol=rtol * np.abs(pth).max())
-    assert np.all(pth[~rows] == 0.0)
+    np.testing.assert_array_equal(pth[~rows], q[~rows])
+    assert np.all(q[~rows & (s.surf.to_numpy() != 1)] == 0.0) and q[~rows].max() > 0.0
     assert rows.sum() > 300
 
 
@@ -855,8 +863,11 @@ def test_neumann_wall_rows_carry_the_hydrostatic_pressure_through_the_wall(preci
     ~1e-2)."""
     rows = {}
     for rule in ("divergence", "neumann"):
+        # surface 'zero': the fluid rows are then bit-identical; the lagged surface values (the default)
+        # read the wall particles' start pressures, which differ between the two rules in the last bit
         s = MPSSolver(block_case([0.0, 0.0], [0.4, 0.2], l0=0.01, model__wall_pressure=rule,
-                                 solver__precision=precision, solver__cg_tol=1e-10 if precision == "f64" else 1e-6))
+                                 model__surface_pressure="zero", solver__precision=precision,
+                                 solver__cg_tol=1e-10 if precision == "f64" else 1e-6))
         m = _assemble_at(s, s.x.to_numpy())
         part = s.part_of.to_numpy()[:m]
         rows[rule] = (s, m, part)

@@ -95,7 +95,7 @@ class Constants:
         d, m, fl = case.domain, case.model, case.fluid
         D, l0 = d.dim, d.l0
         grad_sqrt = m.gradient_weight == "sqrt"
-        re_grad_l0 = m.re_grad if grad_sqrt else m.re_n
+        re_grad_l0 = case.re_grad if grad_sqrt else m.re_n
         re_grad = re_grad_l0 * l0
         n0 = n0_lattice(D, m.re_n, 1.0)
         n0_lap = n0_lattice(D, m.re_lap, 1.0)
