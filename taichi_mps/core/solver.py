@@ -878,9 +878,11 @@ class MPSSolver:
 
     @ti.func
     def _lattice_gradient(self, i):
+        """<grad P>_i = C (sum_j P_j r_ij g(r) + s P_i sum_j r_ij g(r)) (eq. 4 with s = 1; s =
+        model.gradient_self, 0.5 by default), or with gradient = 'min' the offset -Pmin_i in place of s P_i."""
         g = ti.Vector.zero(self.real, self.dim)
         pi = ti.max(self.p[i], 0.0)
-        offset = self.const.grad_self * pi     # model.gradient_self: 1 = eq. 4
+        offset = self.const.grad_self * pi     # model.gradient_self: 1 = eq. 4, 0.5 by default
         if ti.static(self.const.gradient_min):
             offset = -ti.min(pi, self.nmin(i, self.const.re_grad, 1e30, self._pair_pmin))
         both = self.nsum(i, self.const.re_grad, ti.Vector.zero(self.real, 2 * self.dim), self._pair_grad_shape)
