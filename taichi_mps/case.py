@@ -537,7 +537,7 @@ def _check_geometry(case: Case) -> None:
     if case.model.surface_n_low > case.model.surface_n_high:
         raise CaseError(f"model.surface_n_low = {case.model.surface_n_low}: expected <= "
                         f"model.surface_n_high = {case.model.surface_n_high}")
-    s_default = Model.__dataclass_fields__["gradient_self"].default
+    s_default = Model().gradient_self
     if case.model.gradient_self != s_default and case.model.gradient != "sum":
         raise CaseError(f"model.gradient_self = {case.model.gradient_self}: it scales the 'sum' gradient's own-pressure "
                         f"term, expected its default {s_default} with model.gradient = {case.model.gradient!r}")

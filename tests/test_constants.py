@@ -4,10 +4,10 @@ import math
 
 import pytest
 
+from taichi_mps.case import RE_GRAD_STABLE, case_from_dict
 from taichi_mps.core.constants import BODY_FORCE_C, VISCOUS_SAFETY, Constants
+from taichi_mps.core.operators import lattice_shear_stiffness
 from taichi_mps.core.solver import MPSSolver
-
-from taichi_mps.case import case_from_dict
 
 from helpers import block_case
 
@@ -92,17 +92,15 @@ def test_the_gradient_radius_is_the_dimensions_stable_one_unless_set(dim):
     2.48 l0 on the cubic: at it the uniformly loaded lattice has no growing mode, while the other
     dimension's radius has one (operators.lattice_shear_stiffness, exact lattice sums); a radius set
     in the case is kept."""
-    from taichi_mps.case import RE_GRAD_STABLE
-    from taichi_mps.core.operators import lattice_shear_stiffness
-    hi = (0.1,) * dim
-    k = Constants.of(case_from_dict({"domain": {"dim": dim, "l0": 0.01},
-                                     "water": [{"min": [0.0] * dim, "max": list(hi)}]}))
+    def constants(**model):
+        return Constants.of(case_from_dict({"domain": {"dim": dim, "l0": 0.01}, "model": model,
+                                            "water": [{"min": [0.0] * dim, "max": [0.1] * dim}]}))
+    k = constants()
     r = RE_GRAD_STABLE[dim]
     assert r == {2: 2.3, 3: 2.48}[dim]
     assert k.re_grad == pytest.approx(r * 0.01, rel=1e-15)
     assert k.cutoff_l0 == pytest.approx(r + 0.5, rel=1e-15)
     assert lattice_shear_stiffness(dim, "sqrt", r) > 0.005
     assert lattice_shear_stiffness(dim, "sqrt", RE_GRAD_STABLE[5 - dim]) < -0.05
-    k26 = Constants.of(case_from_dict({"domain": {"dim": dim, "l0": 0.01}, "model": {"re_grad": 2.6},
-                                       "water": [{"min": [0.0] * dim, "max": list(hi)}]}))
+    k26 = constants(re_grad=2.6)
     assert k26.re_grad == pytest.approx(0.026, rel=1e-15)
