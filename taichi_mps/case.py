@@ -351,6 +351,11 @@ class Case:
         loaded by the pressure has no growing shear mode (operators.lattice_shear_stiffness)."""
         return self.model.re_grad or RE_GRAD_STABLE[self.domain.dim]
 
+    def resolved(self) -> "Case":
+        """The case with each setting whose 0 stands for a derived value (model.re_grad) set to that
+        value, so that two cases which run the same model compare equal."""
+        return dataclasses.replace(self, model=dataclasses.replace(self.model, re_grad=self.re_grad))
+
     @property
     def entry_relaxation(self) -> float:
         """beta_e as the solver applies it: model.entry_relaxation with free_surface = 'flag'; 1 (off) with

@@ -111,6 +111,11 @@ def test_a_kept_row_returns_only_for_its_own_resolved_case(tmp_path):
     save_row(tmp_path, row, older, ["model.gamma=0.002"])
     assert load_row(tmp_path, row["name"], key)["p_max"] == 1.43
     assert load_row(tmp_path, row["name"], key.replace('wall_pressure = "divergence"', 'wall_pressure = "neumann"')) is None
+    # model.re_grad = 0 stands for the 2D radius 2.3: a row kept with 2.3 spelled out is the same case
+    assert "re_grad = 0.0" in key
+    save_row(tmp_path, row, key.replace("re_grad = 0.0", "re_grad = 2.3"), ["model.gamma=0.002"])
+    assert load_row(tmp_path, row["name"], key)["p_max"] == 1.43
+    assert load_row(tmp_path, row["name"], key.replace("re_grad = 0.0", "re_grad = 2.48")) is None
 
 
 def test_the_study_does_not_rerun_a_configuration_whose_row_is_kept(tmp_path, monkeypatch):

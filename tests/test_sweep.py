@@ -124,7 +124,8 @@ def test_rerun_resumes_a_checkpointed_unfinished_run(local_sweep, tmp_path):
 def test_a_checkpointed_run_of_another_case_is_kept_not_overwritten(tmp_path):
     """A run directory whose checkpoint is of another case (here dam.T = 0.4 where the sweep asks for
     0.2) is reported and left as it was, byte for byte: it is neither resumed nor restarted. A
-    case.toml written before a setting existed (the line removed) still matches at its default."""
+    case.toml written before a setting existed (the line removed) still matches at its default, and one
+    that spells out the derived gradient radius matches the 0 that stands for it."""
     from taichi_mps.apps.sweep import case_difference
     from taichi_mps.case import case_to_toml
     from helpers import case_file
@@ -147,6 +148,14 @@ def test_a_checkpointed_run_of_another_case_is_kept_not_overwritten(tmp_path):
     spec = dict(case=str(GRADUAL), sets=["domain.l0=0.01", "dam.T=0.2"])
     assert case_difference(d, spec) is None
     assert "l0" in case_difference(d, dict(spec, sets=["domain.l0=0.02", "dam.T=0.2"]))
+    # model.re_grad = 0 stands for the dimension's radius: a case.toml that spells out 2.3 (the 2D
+    # radius) is the same case in 2D; 2.48 (the 3D one) is another
+    assert same.model.re_grad == 0 and same.re_grad == 2.3
+    (d / "case.toml").write_text(text.replace("re_grad = 0.0", "re_grad = 2.3"))
+    assert "re_grad = 2.3" in (d / "case.toml").read_text()
+    assert case_difference(d, spec) is None
+    (d / "case.toml").write_text(text.replace("re_grad = 0.0", "re_grad = 2.48"))
+    assert "re_grad" in case_difference(d, spec)
 
 
 def test_ensemble_runs_jittered_members_and_tabulates_arrival_and_first_peak(tmp_path):

@@ -136,7 +136,7 @@ def run_scales(runs_dir, out_dir, workers=2, sets=(), only=None, checkpoint=True
     # every run's case as it resolves (each default written out), so that a row or a result of other
     # settings, or of other defaults, is never taken for this one
     for sp in specs:
-        sp["resolved"] = case_to_toml(load_case(sp["case"], parse_overrides(sp["sets"])))
+        sp["resolved"] = case_to_toml(load_case(sp["case"], parse_overrides(sp["sets"])).resolved())
         if (runs_dir / f"{sp['name']}.result.json").is_file() and (Path(sp["dir"]) / "case.toml").is_file():
             diff = case_difference(sp["dir"], sp)
             if diff is not None:
@@ -190,17 +190,18 @@ def load_row(out_dir, name, resolved):
     """The kept row of a configuration, or None unless it was measured from this very resolved case
     (a row of other settings or of other defaults never enters the table). The two are compared as
     loaded cases, as the sweep compares a run's case.toml: a row kept before a setting existed matches
-    when that setting is at its default (a new option's default is the model as it was)."""
+    when that setting is at its default (a new option's default is the model as it was), and a derived
+    value spelled out matches the 0 that stands for it (Case.resolved)."""
     import tomllib
     path = _row_path(out_dir, name)
     if not path.is_file():
         return None
     rec = json.loads(path.read_text())
     try:
-        kept = case_to_toml(case_from_dict(tomllib.loads(rec.get("resolved") or "")))
+        kept = case_to_toml(case_from_dict(tomllib.loads(rec.get("resolved") or "")).resolved())
     except (CaseError, tomllib.TOMLDecodeError):
         return None
-    if kept != resolved:
+    if kept != case_to_toml(case_from_dict(tomllib.loads(resolved)).resolved()):
         return None
     return {k: (math.nan if v is None else v) for k, v in rec["row"].items()}
 

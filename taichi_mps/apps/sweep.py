@@ -66,7 +66,8 @@ def is_finished(run_dir):
 def case_difference(run_dir, spec):
     """None if the run directory's case.toml is the case this sweep member asks for, else a line
     naming the first setting that differs. The two are compared as loaded cases, so a case.toml
-    written before a setting existed matches when that setting is at its default."""
+    written before a setting existed matches when that setting is at its default, and one that spells
+    out a derived value (model.re_grad = 2.3 in 2D) matches the 0 that stands for it."""
     from taichi_mps.case import case_to_toml
     from taichi_mps.case import parse_overrides
     want = load_case(spec["case"], parse_overrides(spec["sets"]))     # raises CaseError if it does not load
@@ -74,6 +75,7 @@ def case_difference(run_dir, spec):
         have = load_case(Path(run_dir) / "case.toml")
     except (OSError, CaseError) as e:
         return f"its case.toml does not load ({e})"
+    have, want = have.resolved(), want.resolved()
     if have == want:
         return None
     a, b = case_to_toml(have).splitlines(), case_to_toml(want).splitlines()
