@@ -226,11 +226,14 @@ class Model:
                                      "missing half neighbourhood halves the normal component); 'mirror' = the normal "
                                      "component (along F, eq. 8) doubled, as mirrored neighbours beyond the surface "
                                      "would give (with 'sum' and 'min')")
-    surface_pressure: str = _opt("lagged", choices=("zero", "lagged"),
+    surface_pressure: str = _opt("lagged", choices=("zero", "lagged", "normal"),
                                  doc="value of a free-surface (Dirichlet) fluid particle: 'zero' = P = 0 at its "
                                      "centre (the paper's); 'lagged' = P = (l0/2) max(0, -dP/dy), dP/dy its own "
                                      "pressure gradient from the last step's pressures: the zero of the pressure "
-                                     "then lies half a spacing above the surface particle, at the water's surface")
+                                     "then lies half a spacing above the surface particle, at the water's surface; "
+                                     "'normal' = the same along its outward normal e = F/|F| (eq. 8), "
+                                     "P = (l0/2) max(0, -e.grad P): half a spacing beyond a surface of any "
+                                     "orientation (a sheet running up a wall)")
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
     collision_distance: float = _opt(0.8, lo=0.0, hi=1.0, doc="collision distance [l0]")
     restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")

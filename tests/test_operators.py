@@ -235,6 +235,49 @@ def test_lagged_surface_pressure_puts_the_zero_half_a_spacing_above_the_top_laye
     np.testing.assert_array_equal(s.p.to_numpy()[top], s.p_surf.to_numpy()[top])
 
 
+def test_normal_surface_pressure_reads_the_fall_along_the_outward_normal():
+    """model.surface_pressure = 'normal' takes the lagged value along the surface particle's outward
+    normal e = F/|F| (eq. 8) instead of +y. On a floating lattice block whose pressure falls towards
+    its right face, rho g (x_right + l0/2 - x), the right face's middle particles (F along +x by the
+    lattice's symmetry) read (l0/2)(-dP/dx): by the square lattice's x <-> y symmetry the same lattice
+    sum as the top layer's under a vertical fall (0.807 rho g at s = 0.5, the default). 'lagged'
+    reads only -dP/dy there, zero to round-off; on the top layer under the vertical fall 'normal'
+    gives 'lagged''s values. Tolerance: round-off of the lattice sums."""
+    from taichi_mps.core.operators import gradient_constant, gradient_weight, lattice_offsets
+    rho_g = 1000.0 * 9.81
+
+    def surface_values(mode, axis):
+        case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__surface_pressure=mode)
+        s = MPSSolver(case)
+        x, l0 = s.parts.x, s.l0
+        fl = s.parts.kind == 0
+        top = x[fl, axis].max()
+        s.p.from_numpy(np.where(fl, rho_g * (top + 0.5 * l0 - x[:, axis]), 0.0))
+        s.surface_at_rest()
+        s.assemble(s.dt)
+        other = 1 - axis
+        face = fl & (x[:, axis] > top - 0.5 * l0) & (x[:, other] > 0.1 + 2.4 * l0) & (x[:, other] < 0.3 - 2.4 * l0)
+        assert face.sum() == 16 and (s.surf.to_numpy()[face] == 1).all()
+        return s.p_surf.to_numpy()[face], case, l0
+
+    re = block_case([0.1, 0.1], [0.3, 0.3]).re_grad
+    d = lattice_offsets(2, re)
+    below = d[:, 1] <= 0
+    r = np.linalg.norm(d[below], axis=1)
+    s_self = block_case([0.1, 0.1], [0.3, 0.3]).model.gradient_self
+    dpdy = gradient_constant(2, "sqrt", re) * ((0.5 * s_self + 0.5 - d[below, 1]) * d[below, 1]
+                                               * gradient_weight("sqrt", r, re)).sum()
+    assert s_self == 0.5 and dpdy == pytest.approx(-0.807, abs=1e-3)
+    side_n, case, l0 = surface_values("normal", 0)
+    np.testing.assert_allclose(side_n, 0.5 * l0 * rho_g * -dpdy, rtol=1e-9)
+    side_l, _, _ = surface_values("lagged", 0)
+    np.testing.assert_allclose(side_l, 0.0, atol=1e-9 * rho_g * l0)
+    top_n, _, _ = surface_values("normal", 1)
+    top_l, _, _ = surface_values("lagged", 1)
+    np.testing.assert_allclose(top_n, top_l, rtol=1e-12)
+    np.testing.assert_allclose(top_n, 0.5 * l0 * rho_g * -dpdy, rtol=1e-9)
+
+
 @pytest.mark.parametrize("beta", [0.1, 0.5])
 def test_entry_relaxation_removes_a_share_of_the_divergence_carried_in_from_the_surface(beta):
     """model.entry_relaxation = beta_e on a block converging at a uniform rate (u = -a (x - x_c), so

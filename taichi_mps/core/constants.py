@@ -70,7 +70,8 @@ class Constants:
     gradient_corrected: bool
     corr_repel: bool
     surface_mirror: bool
-    surface_lagged: bool     # surface particles at P = (l0/2) max(0, -dP/dy) of the last pressures
+    surface_lagged: bool     # surface particles at P = (l0/2) max(0, -dP/dn) of the last pressures
+    surface_normal: bool     # ... n their outward normal F/|F| ('normal'), else n = +y ('lagged')
     wall_div_normal: bool    # model.wall_divergence = 'normal': wall pairs add only their normal relative velocity
     wall_div_fluid_only: bool  # model.wall_divergence = 'fluid': that in fluid rows only (wall rows as eq. 4)
     wall_div_slip: bool      # model.wall_divergence = 'slip': wall rows read u*_j - u*_i less the water's slip there
@@ -133,7 +134,8 @@ class Constants:
             gradient_corrected=m.gradient in ("corrected", "corrected_min"),
             corr_repel=m.gradient == "corrected_min",
             surface_mirror=m.surface_gradient == "mirror",
-            surface_lagged=m.surface_pressure == "lagged",
+            surface_lagged=m.surface_pressure in ("lagged", "normal"),
+            surface_normal=m.surface_pressure == "normal",
             wall_div_normal=m.wall_divergence != "full",
             wall_div_fluid_only=m.wall_divergence == "fluid",
             wall_div_slip=m.wall_divergence == "slip",

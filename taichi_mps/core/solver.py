@@ -555,7 +555,8 @@ class MPSSolver:
         else:
             self._number_rows_in_order()
         if ti.static(self.const.surface_lagged):
-            # the zero of the pressure half a spacing above a surface particle: P_s = (l0/2) max(0, -dP/dy),
+            # the zero of the pressure half a spacing beyond a surface particle: P_s = (l0/2) max(0, -e.grad P),
+            # e = +y or its outward normal (_surface_normal),
             # its own gradient of the last step's pressures at r* (after the numbering: the corrected
             # gradients ask which neighbours are rows)
             ti.loop_config(serialize=self.serial)
@@ -563,7 +564,7 @@ class MPSSolver:
                 ps = 0.0
                 if self.active[i] and self.kind[i] == FLUID and self.surf[i] == 1 and self.cav[i] == 0:
                     if ti.static(not self.const.spp):
-                        ps = 0.5 * self.l0 * ti.max(0.0, -self._grad_p(i)[1])
+                        ps = 0.5 * self.l0 * ti.max(0.0, -self._surface_normal(i).dot(self._grad_p(i)))
                 self.p_surf[i] = ps
         rho, g = self.const.rho, self.const.gamma
         ti.loop_config(serialize=self.serial)
@@ -844,6 +845,20 @@ class MPSSolver:
                 if self.surf[i]:
                     g = self._mirror_normal(i, g)
         return g
+
+    @ti.func
+    def _surface_normal(self, i):
+        """The direction along which a surface particle's lagged value reads the pressure's fall:
+        +y ('lagged'), or with surface_pressure = 'normal' its outward normal e = F/|F| (eq. 8; +y where
+        F = 0)."""
+        e = ti.Vector.zero(self.real, self.dim)
+        e[1] = 1.0
+        if ti.static(self.const.surface_normal):
+            f = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+            nrm = f.norm()
+            if nrm > 0.0:
+                e = f / nrm
+        return e
 
     @ti.func
     def _mirror_normal(self, i, g):
