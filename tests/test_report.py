@@ -131,6 +131,36 @@ def test_report_takes_fig8_from_the_ensemble_means(tiny_report, tmp_path):
             "but not resolved (under 2 standard errors) |") in md
 
 
+def test_report_refuses_a_non_empty_directory_unless_forced(tiny_report, tmp_path, capsys):
+    """A report never overwrites what is already in --out unless --force asks for it: refused with
+    exit code 2 before any work, every file byte for byte as it was; with --force it is rewritten."""
+    from taichi_mps.apps.cli import main
+    runs, _, _ = tiny_report
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "REPORT.md").write_text("an earlier report")
+    (out / "notes.txt").write_text("keep me")
+    assert main(["report", str(runs), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and "--force" in err
+    assert sorted(f.name for f in out.iterdir()) == ["REPORT.md", "notes.txt"]
+    assert (out / "REPORT.md").read_text() == "an earlier report"
+    assert main(["report", str(runs), "--out", str(out), "--force"]) == 0
+    assert (out / "REPORT.md").read_text().startswith("# ") and (out / "summary.csv").is_file()
+    assert (out / "notes.txt").read_text() == "keep me"
+
+
+def test_bench_refuses_to_overwrite_its_json_unless_forced(tmp_path, capsys):
+    from taichi_mps.apps.cli import main
+    js = tmp_path / "bench.json"
+    js.write_text("{}")
+    for extra in ([], ["--suite"]):
+        args = ["bench"] + ([] if extra else [str(CASES / "hydrostatic_2d.toml")]) + extra + ["--json", str(js)]
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert str(js) in err and "--force" in err and js.read_text() == "{}"
+
+
 def test_report_of_a_missing_directory_is_a_clear_error(tmp_path, capsys):
     from taichi_mps.apps.cli import main
     assert main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")]) == 2

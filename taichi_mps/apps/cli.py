@@ -61,7 +61,8 @@ def build_parser():
     b.add_argument("--threads", type=_positive(int), default=None, help="CPU threads")
     b.add_argument("--arch", default="cpu", choices=sorted(ARCHS), help="Taichi backend")
     b.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", help="override a case value")
-    b.add_argument("--json", default=None, help="write the results as JSON to this file")
+    b.add_argument("--json", default=None, help="write the results as JSON to this file (a new file unless --force)")
+    b.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     mm = sub.add_parser("memory", help="bytes per particle and the largest scene that fits, from the field layout")
     mm.add_argument("case")
     mm.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
@@ -129,7 +130,17 @@ def build_parser():
     rp.add_argument("--compare-2d", default="renders/gradual_dam_2d/summary.csv",
                     help="3D sweeps: the 2D report's summary.csv to compare arrival and first impact with "
                          "(default renders/gradual_dam_2d/summary.csv)")
+    rp.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
     return p
+
+
+def _refuse_existing(path, force, what):
+    """Stop before any work where ``path`` (a directory with files, or a file) would be overwritten
+    and the user did not ask for it with --force."""
+    from taichi_mps.io.files import OutputExistsError
+    there = any(path.iterdir()) if path.is_dir() else path.exists()
+    if there and not force:
+        raise OutputExistsError(f"{path}: {what}; use --force to overwrite")
 
 
 def _finish(s, out=None):
@@ -241,6 +252,7 @@ def main(argv=None):
             return 0
         if args.command == "report":
             from taichi_mps.analysis.report import load_ensemble, load_sweep, make_report
+            _refuse_existing(Path(args.out), args.force, "directory is not empty")
             try:
                 runs = load_sweep(Path(args.sweep_dir))
                 if args.ensemble:
@@ -257,6 +269,8 @@ def main(argv=None):
                             Path(args.ensemble) if args.ensemble else None)
             print(f"report written to {args.out}")
             return 0
+        if args.command == "bench" and args.json:
+            _refuse_existing(Path(args.json), args.force, "file exists")
         if args.command == "bench" and args.suite:
             if args.case is not None:
                 print("error: bench --suite takes no case file", file=sys.stderr)
@@ -320,10 +334,8 @@ def main(argv=None):
                 print(f"  failed {r['name']}: {r.get('error', '')}", file=sys.stderr)
             return 1 if bad else 0
         if args.command == "run":
-            from taichi_mps.io.files import OutputExistsError
             out = Path(args.out)
-            if out.exists() and any(out.iterdir()) and not args.force:
-                raise OutputExistsError(f"{out}: directory is not empty; use --force to overwrite")
+            _refuse_existing(out, args.force, "directory is not empty")
             case = start_backend(args.arch, args.threads, case)
             from taichi_mps.apps.runner import run_case
             return _finish(run_case(case, out, end_time=args.end_time, frames_every=args.frames_every,
