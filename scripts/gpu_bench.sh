@@ -15,4 +15,4 @@ if ! python3 -c "import taichi" 2>/dev/null; then
 fi
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
-timeout 540 python3 -m taichi_mps bench --suite --arch "$arch" --json "$out/suite_$arch.json"
+timeout 540 python3 -m taichi_mps bench --suite --arch "$arch" --json "$out/suite_$arch.json" --force

@@ -232,8 +232,8 @@ class Model:
                                      "pressure gradient from the last step's pressures: the zero of the pressure "
                                      "then lies half a spacing above the surface particle, at the water's surface; "
                                      "'normal' = the same along its outward normal e = F/|F| (eq. 8), "
-                                     "P = (l0/2) max(0, -e.grad P): half a spacing beyond a surface of any "
-                                     "orientation (a sheet running up a wall)")
+                                     "P = (l0/2) max(0, -e.grad P) (+y where F = 0): half a spacing beyond a "
+                                     "surface of any orientation (a sheet running up a wall)")
     collision: bool = _opt(True, doc="pair-collision model for pairs closer than collision_distance")
     collision_distance: float = _opt(0.8, lo=0.0, hi=1.0, doc="collision distance [l0]")
     restitution: float = _opt(0.2, lo=0.0, hi=1.0, doc="restitution coefficient of the collision model")
@@ -355,8 +355,9 @@ class Case:
         return self.model.re_grad or RE_GRAD_STABLE[self.domain.dim]
 
     def resolved(self) -> "Case":
-        """The case with each setting whose 0 stands for a derived value (model.re_grad) set to that
-        value, so that two cases which run the same model compare equal."""
+        """The case with model.re_grad = 0 (the dimension's radius) set to the radius it stands for, so
+        that two cases which run the same model compare equal. (Not the text case_to_toml writes,
+        which spells out every default but keeps a 0 as 0.)"""
         return dataclasses.replace(self, model=dataclasses.replace(self.model, re_grad=self.re_grad))
 
     @property

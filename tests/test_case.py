@@ -136,3 +136,18 @@ def test_a_tank_extent_that_is_not_a_whole_number_of_l0_is_refused():
           "water": [{"min": [0, 0, 0], "max": [0.1, 0.1, 0.1]}]}
     with pytest.raises(CaseError, match=r"domain.tank_width = 0.105"):
         case_from_dict(d3)
+
+
+def test_a_resolved_case_spells_out_the_gradient_radius_of_its_dimension():
+    """Case.resolved: model.re_grad = 0 becomes the dimension's radius (2.3 in 2D, 2.48 in 3D), so a case
+    with that radius written out compares equal to the one with 0, and one with the other dimension's
+    radius does not; an explicit radius is kept."""
+    from taichi_mps.case import RE_GRAD_STABLE
+    for name, dim in (("dam_break_2d", 2), ("dam_break_3d", 3)):
+        zero = load_case(CASES / f"{name}.toml")
+        assert zero.domain.dim == dim and zero.model.re_grad == 0
+        spelled = load_case(CASES / f"{name}.toml", {"model.re_grad": RE_GRAD_STABLE[dim]})
+        other = load_case(CASES / f"{name}.toml", {"model.re_grad": RE_GRAD_STABLE[5 - dim]})
+        assert zero != spelled and zero.resolved() == spelled.resolved() == spelled
+        assert zero.resolved().model.re_grad == RE_GRAD_STABLE[dim]
+        assert other.resolved() != zero.resolved() and other.resolved() == other

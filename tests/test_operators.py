@@ -246,16 +246,18 @@ def test_normal_surface_pressure_reads_the_fall_along_the_outward_normal():
     from taichi_mps.core.operators import gradient_constant, gradient_weight, lattice_offsets
     rho_g = 1000.0 * 9.81
 
-    def surface_values(mode, axis):
+    def surface_values(mode, axis, tilt=0.0):
+        """P_s of the middle particles of the block's upper face along axis, under a pressure falling
+        towards it, plus tilt rho g (x_other - 0.1) >= 0 along the face."""
         case = block_case([0.1, 0.1], [0.3, 0.3], l0=0.01, model__surface_pressure=mode)
         s = MPSSolver(case)
         x, l0 = s.parts.x, s.l0
         fl = s.parts.kind == 0
         top = x[fl, axis].max()
-        s.p.from_numpy(np.where(fl, rho_g * (top + 0.5 * l0 - x[:, axis]), 0.0))
+        other = 1 - axis
+        s.p.from_numpy(np.where(fl, rho_g * (top + 0.5 * l0 - x[:, axis] + tilt * (x[:, other] - 0.1)), 0.0))
         s.surface_at_rest()
         s.assemble(s.dt)
-        other = 1 - axis
         face = fl & (x[:, axis] > top - 0.5 * l0) & (x[:, other] > 0.1 + 2.4 * l0) & (x[:, other] < 0.3 - 2.4 * l0)
         assert face.sum() == 16 and (s.surf.to_numpy()[face] == 1).all()
         return s.p_surf.to_numpy()[face], case, l0
@@ -268,7 +270,7 @@ def test_normal_surface_pressure_reads_the_fall_along_the_outward_normal():
     dpdy = gradient_constant(2, "sqrt", re) * ((0.5 * s_self + 0.5 - d[below, 1]) * d[below, 1]
                                                * gradient_weight("sqrt", r, re)).sum()
     assert s_self == 0.5 and dpdy == pytest.approx(-0.807, abs=1e-3)
-    side_n, case, l0 = surface_values("normal", 0)
+    side_n, _, l0 = surface_values("normal", 0)
     np.testing.assert_allclose(side_n, 0.5 * l0 * rho_g * -dpdy, rtol=1e-9)
     side_l, _, _ = surface_values("lagged", 0)
     np.testing.assert_allclose(side_l, 0.0, atol=1e-9 * rho_g * l0)
@@ -276,6 +278,12 @@ def test_normal_surface_pressure_reads_the_fall_along_the_outward_normal():
     top_l, _, _ = surface_values("lagged", 1)
     np.testing.assert_allclose(top_n, top_l, rtol=1e-12)
     np.testing.assert_allclose(top_n, 0.5 * l0 * rho_g * -dpdy, rtol=1e-9)
+    # a fall along the surface (here as steep as the vertical one) is not read: the top layer's normal
+    # is +y, so 'normal' still equals 'lagged' there (a reading of |grad P| would be about 1.4 times it)
+    tilt_n, _, _ = surface_values("normal", 1, tilt=1.0)
+    tilt_l, _, _ = surface_values("lagged", 1, tilt=1.0)
+    np.testing.assert_allclose(tilt_n, tilt_l, rtol=1e-12)
+    assert (tilt_n > 0).all()
 
 
 @pytest.mark.parametrize("beta", [0.1, 0.5])

@@ -69,7 +69,7 @@ def test_report_is_remade_identically(tiny_report, tmp_path):
         assert (tmp_path / f).read_text().replace(str(tmp_path), str(out)) == (out / f).read_text()
     # the REPORT's own command names the sweep it was made from and its withdrawal times
     md = (out / "REPORT.md").read_text()
-    assert f"--param dam.T=0,0.2 --out {runs} --workers 2\ntaichi-mps report {runs} --out {out}\n" in md
+    assert f"--param dam.T=0,0.2 --out {runs} --workers 2\ntaichi-mps report {runs} --out {out} --force\n" in md
 
 
 def test_first_impact_is_the_largest_filtered_value_within_the_window_after_arrival():
@@ -159,6 +159,12 @@ def test_bench_refuses_to_overwrite_its_json_unless_forced(tmp_path, capsys):
         assert main(args) == 2
         err = capsys.readouterr().err
         assert str(js) in err and "--force" in err and js.read_text() == "{}"
+    # a path of the wrong kind is refused even with --force: a directory for --json, a file for --out
+    assert main(["bench", str(CASES / "hydrostatic_2d.toml"), "--json", str(tmp_path), "--force"]) == 2
+    assert "is a directory; expected a file" in capsys.readouterr().err
+    assert main(["report", str(tmp_path), "--out", str(js), "--force"]) == 2
+    assert "is a file; expected a directory" in capsys.readouterr().err
+    assert js.read_text() == "{}"
 
 
 def test_report_of_a_missing_directory_is_a_clear_error(tmp_path, capsys):

@@ -116,6 +116,8 @@ def test_a_kept_row_returns_only_for_its_own_resolved_case(tmp_path):
     save_row(tmp_path, row, key.replace("re_grad = 0.0", "re_grad = 2.3"), ["model.gamma=0.002"])
     assert load_row(tmp_path, row["name"], key)["p_max"] == 1.43
     assert load_row(tmp_path, row["name"], key.replace("re_grad = 0.0", "re_grad = 2.48")) is None
+    save_row(tmp_path, row, key, ["model.gamma=0.002"])                   # kept with 0, asked for with 2.3
+    assert load_row(tmp_path, row["name"], key.replace("re_grad = 0.0", "re_grad = 2.3"))["p_max"] == 1.43
 
 
 def test_the_study_does_not_rerun_a_configuration_whose_row_is_kept(tmp_path, monkeypatch):

@@ -109,6 +109,33 @@ def test_bench_command_line_refusals(capsys):
     assert "no dam_break_2d.toml there" in capsys.readouterr().err
 
 
+def test_the_suite_reuses_its_scratch_json_for_every_configuration(monkeypatch):
+    """Each of the suite's configurations is a `bench --json` child writing one scratch file; the
+    children after the first find it there and must be allowed to replace it. Here each child is the
+    real command line in-process, with the backend and the timing replaced by stand-ins."""
+    import subprocess
+    import taichi_mps.apps.bench as bench_mod
+    import taichi_mps.apps.cli as cli
+    from taichi_mps.apps.bench import SUITE, run_suite
+    monkeypatch.setattr(cli, "start_backend", lambda arch, threads, case: case)
+    fake = dict(median_ms_per_step=1.0, us_per_particle_step=0.1, cg_iters_per_step=10.0, compile_s=0.5,
+                peak_rss_mb=100.0, startup_s=1.0, first_step_s=0.6)
+    monkeypatch.setattr(bench_mod, "bench", lambda case, **k: dict(fake, precision=case.solver.precision,
+                                                                   threads=k.get("threads")))
+    monkeypatch.setattr(bench_mod, "print_bench", lambda r: None)
+    codes = []
+
+    def child(cmd, env=None):
+        argv = [str(c) for c in cmd[3:]]                       # after python -m taichi_mps
+        codes.append(cli.main(argv))
+        return subprocess.CompletedProcess(cmd, codes[-1], "", "refused" if codes[-1] else "")
+
+    monkeypatch.setattr(bench_mod, "run_captured", child)
+    res = run_suite(CASES, only=[SUITE[0][0]], log=lambda m: None)
+    assert len(codes) == 4 + 2 and set(codes) == {0}           # 4 configurations, then cold and warm start-up
+    assert len(res["runs"]) == 4 and set(res["startup"]) == {"cold", "warm"}
+
+
 def test_stability_study_classifies_outcomes(tmp_path, monkeypatch):
     """Two tiny cases through the real runner: a short still tank ends 'stable'; a viscosity above
     the explicit limit with a fixed dt is refused before any work and ends 'stopped' with the

@@ -539,7 +539,7 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens, made)
     L.append(_discussion(rows, by_T, peak, floor))
     L.append("\n## How this was made\n")
     L.append(f"```\ntaichi-mps sweep cases/gradual_dam_2d.toml --param dam.T={made['T']} "
-             f"--out {made['sweep']} --workers 2\ntaichi-mps report {made['sweep']} --out {made['out']}"
+             f"--out {made['sweep']} --workers 2\ntaichi-mps report {made['sweep']} --out {made['out']} --force"
              + (f" --ensemble {made['ensemble']}" if made["ensemble"] is not None else "") + "\n```\n")
     if ens is not None:
         L.append("The ensemble directory is made by `taichi-mps ensemble` (the commands are in docs/pressure.md, "

@@ -90,7 +90,7 @@ def print_bench(r):
 # ---------------------------------------------------------------------------------- the suite
 def _child(case_path, sets, warmup, steps, threads, arch, json_path, env=None):
     cmd = python_command("bench", case_path, "--arch", arch, "--warmup", warmup, "--steps", warmup + steps,
-                         "--json", json_path)
+                         "--json", json_path, "--force")     # one scratch file for every configuration
     if threads:
         cmd += ["--threads", str(threads)]
     for s in sets:

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from taichi_mps.core.backend import ARCHS, BackendError, fit_case, init_taichi
 from taichi_mps.case import CaseError, load_case, parse_overrides
+from taichi_mps.io.files import refuse_overwrite
 
 
 def _positive(kind):
@@ -134,15 +135,6 @@ def build_parser():
     return p
 
 
-def _refuse_existing(path, force, what):
-    """Stop before any work where ``path`` (a directory with files, or a file) would be overwritten
-    and the user did not ask for it with --force."""
-    from taichi_mps.io.files import OutputExistsError
-    there = any(path.iterdir()) if path.is_dir() else path.exists()
-    if there and not force:
-        raise OutputExistsError(f"{path}: {what}; use --force to overwrite")
-
-
 def _finish(s, out=None):
     print(f"{s['status']}: {s['steps']} steps to t = {s['t_end']:.4f} s in {s['wall_time_s']:.1f} s "
           f"({s['steps_per_s']:.1f} steps/s), mean CG iterations {s['cg_iters_mean']:.1f}")
@@ -252,7 +244,7 @@ def main(argv=None):
             return 0
         if args.command == "report":
             from taichi_mps.analysis.report import load_ensemble, load_sweep, make_report
-            _refuse_existing(Path(args.out), args.force, "directory is not empty")
+            refuse_overwrite(args.out, args.force, directory=True)
             try:
                 runs = load_sweep(Path(args.sweep_dir))
                 if args.ensemble:
@@ -270,7 +262,9 @@ def main(argv=None):
             print(f"report written to {args.out}")
             return 0
         if args.command == "bench" and args.json:
-            _refuse_existing(Path(args.json), args.force, "file exists")
+            refuse_overwrite(args.json, args.force, directory=False)
+            if args.suite:                  # the suite's table goes beside its JSON
+                refuse_overwrite(Path(args.json).with_suffix(".md"), args.force, directory=False)
         if args.command == "bench" and args.suite:
             if args.case is not None:
                 print("error: bench --suite takes no case file", file=sys.stderr)
@@ -335,7 +329,7 @@ def main(argv=None):
             return 1 if bad else 0
         if args.command == "run":
             out = Path(args.out)
-            _refuse_existing(out, args.force, "directory is not empty")
+            refuse_overwrite(out, args.force, directory=True)
             case = start_backend(args.arch, args.threads, case)
             from taichi_mps.apps.runner import run_case
             return _finish(run_case(case, out, end_time=args.end_time, frames_every=args.frames_every,

@@ -120,7 +120,7 @@ class MPSSolver:
         # model.surface_interior_min: the interior fluid neighbours of each particle (second flagging pass)
         self.n_interior = ti.field(ti.i32, N if self.const.interior_min > 0 else 1)
         self.cav = ti.field(ti.i32, N)        # 1: a pressure unknown whose solved P < 0, set to P = 0
-        # model.surface_pressure = 'lagged': the Dirichlet value of each free-surface fluid particle
+        # model.surface_pressure = 'lagged' or 'normal': the Dirichlet value of each free-surface fluid particle
         self.p_surf = ti.field(real, N if self.const.surface_lagged else 1)
         self.p_th = ti.field(real, N)         # quasi-compressible: the pressure P^n of the equation of state
         # model.bulk_relaxation > 0: the bulk viscous stress s^n = Q^n - P^n each particle carries
@@ -526,7 +526,7 @@ class MPSSolver:
     def _assemble(self, dt_: ti.f64):
         """Rows of the sign-flipped mixed-source PPE, eq. (7):
         -lap P_i = -(1-gamma) rho/dt div u*_i + gamma rho/dt^2 (n*_i - n0)/n0,
-        Dirichlet on surface particles (P = 0, or P_s with surface_pressure = 'lagged', whose w P_s
+        Dirichlet on surface particles (P = 0, or P_s with surface_pressure = 'lagged' or 'normal', whose w P_s
         joins the neighbours' right-hand side); dummies take no part. With model.wall_pressure =
         'neumann' a wall row is instead sum_j w_ij (P_i - P_j) = rho sum_j w_ij g.(r_i - r_j) over the same
         neighbours (dP/dn = rho g.n at a wall at rest), without the quasi-compressible memory."""
@@ -556,7 +556,7 @@ class MPSSolver:
             self._number_rows_in_order()
         if ti.static(self.const.surface_lagged):
             # the zero of the pressure half a spacing beyond a surface particle: P_s = (l0/2) max(0, -e.grad P),
-            # e = +y or its outward normal (_surface_normal),
+            # e = +y, or its outward normal F/|F| with surface_pressure = 'normal' (+y where F = 0),
             # its own gradient of the last step's pressures at r* (after the numbering: the corrected
             # gradients ask which neighbours are rows)
             ti.loop_config(serialize=self.serial)
@@ -564,7 +564,13 @@ class MPSSolver:
                 ps = 0.0
                 if self.active[i] and self.kind[i] == FLUID and self.surf[i] == 1 and self.cav[i] == 0:
                     if ti.static(not self.const.spp):
-                        ps = 0.5 * self.l0 * ti.max(0.0, -self._surface_normal(i).dot(self._grad_p(i)))
+                        g = self._grad_p(i)
+                        dn = g[1]
+                        if ti.static(self.const.surface_normal):
+                            e, has = self._outward_normal(i)
+                            if has:
+                                dn = e.dot(g)
+                        ps = 0.5 * self.l0 * ti.max(0.0, -dn)
                 self.p_surf[i] = ps
         rho, g = self.const.rho, self.const.gamma
         ti.loop_config(serialize=self.serial)
@@ -572,7 +578,7 @@ class MPSSolver:
             i = self.part_of[r]
             xi = self.x[i]
             diag = 0.0
-            known = 0.0                 # sum of w P_j over the Dirichlet neighbours (surface_pressure = 'lagged')
+            known = 0.0                 # sum of w P_j over the Dirichlet neighbours (surface_pressure 'lagged' or 'normal')
             lo = self.pcg.beg[r]
             up = self.pcg.uend[r]
             near_surface = 0
@@ -847,28 +853,24 @@ class MPSSolver:
         return g
 
     @ti.func
-    def _surface_normal(self, i):
-        """The direction along which a surface particle's lagged value reads the pressure's fall:
-        +y ('lagged'), or with surface_pressure = 'normal' its outward normal e = F/|F| (eq. 8; +y where
-        F = 0)."""
-        e = ti.Vector.zero(self.real, self.dim)
-        e[1] = 1.0
-        if ti.static(self.const.surface_normal):
-            f = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
-            nrm = f.norm()
-            if nrm > 0.0:
-                e = f / nrm
-        return e
+    def _outward_normal(self, i):
+        """(e, 1): e = F/|F| (eq. 8), a surface particle's outward normal; (F, 0) where F = 0."""
+        f = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
+        nrm = f.norm()
+        e = f
+        has = 0
+        if nrm > 0.0:
+            e = f / nrm
+            has = 1
+        return e, has
 
     @ti.func
     def _mirror_normal(self, i, g):
         """Surface particle: g + (g.e) e, e = F/|F| its outward normal (eq. 8). Its neighbourhood is the
         half below the surface; neighbours mirrored across it would double the normal component."""
-        f = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
-        nrm = f.norm()
+        e, has = self._outward_normal(i)
         res = g
-        if nrm > 0.0:
-            e = f / nrm
+        if has:
             res = g + g.dot(e) * e
         return res
 
@@ -1060,10 +1062,8 @@ class MPSSolver:
                     sh = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_crowd)
                     d = -self.const.shifting * self.l0 * self.l0 * self.const.c_grad * sh
                     if self.surf[i]:
-                        f = self.const.c_grad * self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim), self._pair_f)
-                        nrm = f.norm()
-                        if nrm > 0:
-                            e = f / nrm
+                        e, has = self._outward_normal(i)
+                        if has:
                             d -= d.dot(e) * e
                     self.dv[i] = d
             ti.loop_config(serialize=self.serial)

@@ -14,11 +14,25 @@ class OutputExistsError(RuntimeError):
     """The output directory is not empty and --force was not given."""
 
 
+def refuse_overwrite(path, force: bool, directory: bool) -> None:
+    """Stop before any work where writing ``path`` would lose what is there: a directory that holds
+    files, or an existing file, unless ``force``; and always where ``path`` is of the other kind (a
+    file where a directory is wanted, or a directory where a file is)."""
+    path = Path(path)
+    if not path.exists():
+        return
+    if path.is_dir() != directory:
+        raise OutputExistsError(f"{path}: is {'a file' if directory else 'a directory'}; "
+                                f"expected {'a directory' if directory else 'a file'}")
+    if (any(path.iterdir()) if directory else True) and not force:
+        raise OutputExistsError(f"{path}: {'directory is not empty' if directory else 'file exists'}; "
+                                f"use --force to overwrite")
+
+
 def prepare_out_dir(out: Path, force: bool) -> None:
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        if not force:
-            raise OutputExistsError(f"{out}: directory is not empty; use --force to overwrite")
+    refuse_overwrite(out, force, directory=True)
+    if out.exists():
         for sub in ("snapshots", "frames", "vtk"):
             d = out / sub
             if d.is_dir():
