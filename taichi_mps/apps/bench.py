@@ -155,7 +155,7 @@ def write_suite_md(results, path, json_path):
     """The suite's table as Markdown next to its JSON."""
     from taichi_mps.io.files import atomic_write_text
     atomic_write_text(path, f"# Benchmark suite ({results['arch']})\n\nMade by `taichi-mps bench --suite --arch "
-                            f"{results['arch']} --json {json_path}` on {results['started']}, Python "
+                            f"{results['arch']} --json {json_path} --force` on {results['started']}, Python "
                             f"{results['python']}. Stage times in ms per step; each configuration ran in its "
                             f"own process after its warm-up.\n\n{suite_table(results)}\n")
 
