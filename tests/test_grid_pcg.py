@@ -15,6 +15,7 @@ def test_neighbours_equal_brute_force(dim):
     n = 1500 if dim == 2 else 2500
     x = rng.random((n, dim)) * 0.1
     kind = rng.integers(0, 3, n).astype(np.int32)
+    kind[(kind == 0) & (x[:, 0] > 0.04)] = 1         # fluid in the left part only: the right stays dry
     active = (rng.random(n) > 0.1).astype(np.int32)
     cutoff = 0.012
     xf = ti.Vector.field(dim, ti.f64, n)
@@ -30,9 +31,18 @@ def test_neighbours_equal_brute_force(dim):
         grids.append(g)
     # the parallel build (blocked prefix sum over 81 / 729 cells, atomic scatter, each cell then
     # sorted by index) gives the serial counting sort's arrays exactly
-    for f in ("cell_start", "sorted", "count", "nbr"):
+    for f in ("cell_start", "sorted", "count", "nbr", "wet"):
         assert np.array_equal(getattr(grids[0], f).to_numpy(), getattr(grids[1], f).to_numpy()), f
     g = grids[1]
+    # wet: the active non-dummies whose cell is within two cells, along every axis, of a cell
+    # holding active fluid (brute force over the cell coordinates)
+    dims = np.array(g.dims)
+    cell = np.clip(np.floor(x / g.cell).astype(int), 0, dims - 1)
+    fluid_cells = cell[(active == 1) & (kind == 0)]
+    cheb = np.abs(cell[:, None, :] - fluid_cells[None, :, :]).max(-1).min(1)
+    want_wet = (active == 1) & (kind != 2) & (cheb <= 2)
+    assert np.array_equal(g.wet.to_numpy() == 1, want_wet)
+    assert 0 < want_wet.sum() < ((active == 1) & (kind != 2)).sum()
     assert g.overflow[None] == 0
     cnt = g.count.to_numpy()
     nbr = g.nbr.to_numpy()
@@ -45,6 +55,28 @@ def test_neighbours_equal_brute_force(dim):
         got = list(nbr[i, :cnt[i]])
         assert len(got) == len(set(got))
         assert set(got) == want
+
+
+def test_particles_left_dry_are_neither_rows_nor_a_rows_neighbours():
+    """The pressure pass skips the particles the grid leaves unmarked (NeighbourGrid.wet). On the
+    gradual dam break, whose tank walls stand well above the water, that is most of the wall:
+    none of them may be a PPE row, have fluid in its list, or be listed by a particle that has."""
+    from taichi_mps import load_case
+    from taichi_mps.core.solver import MPSSolver
+    s = MPSSolver(load_case("cases/gradual_dam_2d.toml", {"domain.l0": 0.008}))
+    for _ in range(3):
+        s.step()
+    kind = s.kind.to_numpy()
+    wet = s.grid.wet.to_numpy() == 1
+    cnt, nbr = s.grid.count.to_numpy(), s.grid.nbr.to_numpy()
+    lists = [nbr[i, :cnt[i]] for i in range(s.n)]
+    has_fluid = np.array([(kind[ls] == 0).any() for ls in lists])
+    dry = ~wet & (kind == 1)
+    assert dry.sum() > 0.4 * (kind == 1).sum()          # the walls above the water
+    assert np.all(wet[kind == 0])
+    assert not has_fluid[dry].any()
+    assert not any(has_fluid[lists[i]].any() for i in np.nonzero(dry)[0])
+    assert np.all(s.row_of.to_numpy()[dry] < 0)
 
 
 def test_neighbour_overflow_is_counted():

@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from taichi_mps.core.kinds import FLUID
+
 I32 = 4
 
 
@@ -76,12 +78,16 @@ def sizes(solver):
     neighbour-list entries E, PPE rows and stored off-diagonal entries, grid cells."""
     active = solver.active.to_numpy() != 0
     count = solver.grid.count.to_numpy()
+    fluid = active & (solver.kind.to_numpy() == FLUID)
+    wet = active & (solver.grid.wet.to_numpy() != 0)
     pcg = solver.pcg
     rows = int(pcg.nrows[None])
     nlo = pcg.nlo.to_numpy()[:rows]
     span = pcg.uend.to_numpy()[:rows] - pcg.ubeg.to_numpy()[:rows]
-    return dict(n=int(solver.n), entries=int(count[active].sum()), rows=rows, nnz=int(nlo.sum() + span.sum()),
-                cells=int(solver.grid.n_cells), dim=int(solver.dim))
+    row_parts = solver.part_of.to_numpy()[:rows]
+    return dict(n=int(solver.n), entries=int(count[active].sum()), entries_fluid=int(count[fluid].sum()),
+                entries_wet=int(count[wet].sum()), entries_rows=int(count[row_parts].sum()), rows=rows,
+                nnz=int(nlo.sum() + span.sum()), cells=int(solver.grid.n_cells), dim=int(solver.dim))
 
 
 def solve_bytes(s, real_bytes, preconditioner, check_every=4, mg=None):
@@ -143,22 +149,25 @@ def stage_bytes(s, real_bytes, cg_iters, preconditioner, rebuild_share, check_ev
     R, D, N, E = real_bytes, s["dim"], s["n"], s["entries"]
     rows, nnz = s["rows"], s["nnz"]
     vec = D * R
-    lists = E * I32
+    lists = E * I32     # every particle's list (the build); the passes read only the lists of those they visit
+    fluid_lists, wet_lists, row_lists = (s[k] * I32 for k in ("entries_fluid", "entries_wet", "entries_rows"))
     return {
         # read x, active, kind; write cell, count, sorted, x_ref; the cells' counts and starts; the list
-        "neighbours": rebuild_share * (N * (2 * vec + 6 * I32) + 2 * s["cells"] * I32 + lists),
+        # and the cells near fluid, dilated axis by axis, and each particle's mark (NeighbourGrid.wet)
+        "neighbours": rebuild_share * (N * (2 * vec + 7 * I32) + (3 + 2 * D) * s["cells"] * I32 + lists),
         # viscosity pass: active, kind, v, x, the list; write u*; move pass: active, kind, x (rw), u*
-        "predictor": N * (4 * I32 + 6 * vec) + lists,
-        # read active, kind, x, u*, the list; write surf, cav, row room, fluid count, n, |F|, div
-        "density_surface": N * (6 * I32 + 2 * vec + 3 * R) + lists,
+        "predictor": N * (4 * I32 + 6 * vec) + fluid_lists,
+        # read active, kind, x, u*, the lists of the particles near fluid (NeighbourGrid.wet); write surf,
+        # cav, row room, fluid count, n, |F|, div
+        "density_surface": N * (7 * I32 + 2 * vec + 3 * R) + wet_lists,
         # flags and numbering over the particles, then per row: the list, x, n, div, P, P_th and the
         # neighbours' flags; write the matrix entries, row pointers, diagonal, right-hand side, guess
-        "ppe_assemble": N * (11 * I32 + vec + 4 * R) + lists + rows * (5 * I32 + 3 * R) + nnz * (R + I32),
+        "ppe_assemble": N * (11 * I32 + vec + 4 * R) + row_lists + rows * (5 * I32 + 3 * R) + nnz * (R + I32),
         # the CG iterations, its start (one residual) and the scatter of P to the particles
         "ppe_solve": cg_iters * solve_bytes(s, R, preconditioner, check_every, mg)
         + (matrix_pass(s, R) + 4 * rows * R) + N * (I32 + R),
         # gradient pass: active, kind, x, u*, P, the list; write v, x; then the checks and measures
-        "corrector": N * (2 * I32 + 4 * vec + R) + lists + N * (2 * I32 + 2 * vec + 2 * R),
+        "corrector": N * (2 * I32 + 4 * vec + R) + fluid_lists + N * (2 * I32 + 2 * vec + 2 * R),
     }
 
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from taichi_mps.core.kinds import DUMMY
+from taichi_mps.core.kinds import DUMMY, FLUID
 
 SCAN_BLOCK = 256        # cells per block of the parallel prefix sum
 
@@ -23,6 +23,11 @@ class NeighbourGrid:
     the list while no particle has moved more than half the skin (a Verlet list).
 
     Overflow of the per-particle capacity is counted in ``overflow`` and reported by the caller.
+
+    ``wet[i]`` marks, at each build, the active non-dummy particles whose cell lies within two cells
+    of a cell holding fluid: a particle's listed neighbours lie in the cells next to its own, so a
+    particle left unmarked has no fluid in its list, nor does any particle in its list. The pair
+    passes that only feed the pressure equation skip it (docs/performance.md).
     """
 
     def __init__(self, dim, n_particles, box_lo, box_hi, cutoff, capacity, real, serial):
@@ -48,6 +53,9 @@ class NeighbourGrid:
         self.n_active = ti.field(ti.i32, ())                      # active particles at the build
         self.overflow = ti.field(ti.i32, ())
         self.max_count = ti.field(ti.i32, ())
+        self.wet = ti.field(ti.i32, n_particles)
+        self.wet_a = ti.field(ti.i32, self.n_cells)   # the cells holding fluid, then dilated axis by axis
+        self.wet_b = ti.field(ti.i32, self.n_cells)
         self.lo_v = ti.Vector(list(self.lo), dt=real)
         self.dims_v = ti.Vector(list(self.dims), dt=ti.i32)
 
@@ -91,6 +99,7 @@ class NeighbourGrid:
         for c in range(self.n_cells):
             self.cell_count[c] = 0
             self.cell_fill[c] = 0
+            self.wet_a[c] = 0
         self.overflow[None] = 0
         self.max_count[None] = 0
         self.n_active[None] = 0
@@ -103,6 +112,8 @@ class NeighbourGrid:
                 c = self.cell_index(self.cell_coord(x[i]))
                 self.cell_of[i] = c
                 ti.atomic_add(self.cell_count[c], 1)
+                if kind[i] == FLUID:
+                    self.wet_a[c] = 1
         if ti.static(self.serial):
             # exclusive prefix sum and stable scatter: serial, so the order is the index order
             ti.loop_config(serialize=True)
@@ -161,6 +172,37 @@ class NeighbourGrid:
                     ti.atomic_add(self.overflow[None], 1)
                 ti.atomic_max(self.max_count[None], cnt)
             self.count[i] = ti.min(cnt, self.capacity)
+        self._mark_wet(active, kind)
+
+    @ti.func
+    def _dilate(self, src: ti.template(), dst: ti.template(), axis: ti.template()):
+        """dst[c] = the largest src within two cells of c along ``axis``."""
+        ti.loop_config(serialize=self.serial)
+        for c in range(self.n_cells):
+            stride = 1
+            for a in ti.static(range(axis + 1, self.dim)):
+                stride *= self.dims_v[a]
+            k = (c // stride) % self.dims_v[axis]
+            m = 0
+            for d in ti.static(range(-2, 3)):
+                if k + d >= 0 and k + d < self.dims_v[axis]:
+                    m = ti.max(m, src[c + d * stride])
+            dst[c] = m
+
+    @ti.func
+    def _mark_wet(self, active: ti.template(), kind: ti.template()):
+        """wet[i]: active, not a dummy, and within two cells (along every axis) of a cell holding fluid."""
+        self._dilate(self.wet_a, self.wet_b, 0)
+        self._dilate(self.wet_b, self.wet_a, 1)
+        if ti.static(self.dim == 3):
+            self._dilate(self.wet_a, self.wet_b, 2)
+        ti.loop_config(serialize=self.serial)
+        for i in range(self.n):
+            w = 0
+            c = self.cell_of[i]
+            if c >= 0 and kind[i] != DUMMY:
+                w = self.wet_b[c] if ti.static(self.dim == 3) else self.wet_a[c]
+            self.wet[i] = w
 
 
 def default_capacity(dim: int, cutoff_l0: float) -> int:

@@ -271,12 +271,17 @@ class MPSSolver:
         the one neighbour loop of the solver."""
         acc = init
         xi = self.x[i]
+        # |r_ij|^2 against re^2 first, with a margin far above the square root's rounding, so the
+        # square root is taken only near or inside re and the test r < re decides as it did alone
+        re2 = re * re * (1.0 + 1e-5)
         for k in range(self.grid.count[i]):
             j = self.grid.nbr[i, k]
             rij = self.x[j] - xi
-            r = rij.norm()
-            if r < re:
-                acc = combine(acc, pair(i, j, rij, r))
+            r2 = rij.norm_sqr()
+            if r2 < re2:
+                r = ti.sqrt(r2)
+                if r < re:
+                    acc = combine(acc, pair(i, j, rij, r))
         return acc
 
     @ti.func
@@ -448,7 +453,7 @@ class MPSSolver:
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             self.wslip[i] = ti.Vector.zero(self.real, self.dim)
-            if self.active[i] and self.kind[i] == WALL:
+            if self.active[i] and self.grid.wet[i] and self.kind[i] == WALL:
                 acc = self.nsum(i, self.const.re_n, ti.Vector.zero(self.real, self.dim + 1), self._pair_slip)
                 if acc[self.dim] > 0:
                     u = ti.Vector.zero(self.real, self.dim)
@@ -471,7 +476,14 @@ class MPSSolver:
         for i in range(self.n):
             self.surf[i] = 0
             self.cav[i] = 0
-            if self.active[i] and self.kind[i] != DUMMY:
+            if not (self.active[i] and self.grid.wet[i]):
+                # no fluid within two list hops: not a row, nor any row's neighbour (NeighbourGrid.wet)
+                self.row_room[i] = 0
+                self.fluid_near[i] = 0
+                self.nd[i] = 0.0
+                self.fnorm[i] = 0.0
+                self.div[i] = 0.0
+            else:
                 acc = self.nsum(i, self.const.re_pass, ti.Vector.zero(self.real, self.dim + 5), self._pair_dsurf)
                 self.row_room[i] = ti.cast(acc[self.dim + 3], ti.i32)
                 self.fluid_near[i] = ti.cast(acc[self.dim + 4], ti.i32)
@@ -583,10 +595,12 @@ class MPSSolver:
             up = self.pcg.uend[r]
             near_surface = 0
             hydro = 0.0                 # sum w g.(r_i - r_j) of a wall row (model.wall_pressure = 'neumann')
+            re2 = ti.static(max(self.const.re_n, self.const.re_lap) ** 2 * (1.0 + 1e-5))   # as in nreduce
             for k in range(self.grid.count[i]):
                 j = self.grid.nbr[i, k]
-                if self.kind[j] != DUMMY and self.active[j]:
-                    dist = (self.x[j] - xi).norm()
+                d2 = (self.x[j] - xi).norm_sqr()
+                if d2 < re2 and self.kind[j] != DUMMY and self.active[j]:
+                    dist = ti.sqrt(d2)
                     if dist < self.const.re_n and self.surf[j] == 1:
                         near_surface = 1
                     if dist < self.const.re_lap:
@@ -1076,7 +1090,7 @@ class MPSSolver:
             ti.loop_config(serialize=self.serial)
             for i in range(self.n):
                 self.div_left[i] = 0.0
-                if self.active[i] and self.kind[i] != DUMMY:
+                if self.active[i] and self.grid.wet[i]:
                     self.div_left[i] = self.const.c_grad * self.nsum(i, self.const.re_n, 0.0, self._pair_div_v)
 
     @ti.kernel
