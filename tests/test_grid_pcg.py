@@ -48,7 +48,7 @@ def test_neighbours_equal_brute_force(dim):
     nbr = g.nbr.to_numpy()
     d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
     for i in range(n):
-        if not active[i] or kind[i] == 2:
+        if not want_wet[i]:
             assert cnt[i] == 0
             continue
         want = set(np.nonzero((d2[i] < cutoff ** 2) & (active == 1))[0]) - {i}
@@ -58,24 +58,28 @@ def test_neighbours_equal_brute_force(dim):
 
 
 def test_particles_left_dry_are_neither_rows_nor_a_rows_neighbours():
-    """The pressure pass skips the particles the grid leaves unmarked (NeighbourGrid.wet). On the
-    gradual dam break, whose tank walls stand well above the water, that is most of the wall:
-    none of them may be a PPE row, have fluid in its list, or be listed by a particle that has."""
+    """The grid lists no neighbours for the particles it leaves unmarked (NeighbourGrid.wet), and
+    the pressure pass skips them. On the gradual dam break, whose tank walls stand well above the
+    water, that is most of the wall. By brute force at the list's positions: none of them has fluid
+    within the cutoff, nor has any particle within the cutoff of it, and none is a PPE row."""
     from taichi_mps import load_case
     from taichi_mps.core.solver import MPSSolver
     s = MPSSolver(load_case("cases/gradual_dam_2d.toml", {"domain.l0": 0.008}))
     for _ in range(3):
         s.step()
-    kind = s.kind.to_numpy()
+    kind, act = s.kind.to_numpy(), s.active.to_numpy() == 1
     wet = s.grid.wet.to_numpy() == 1
-    cnt, nbr = s.grid.count.to_numpy(), s.grid.nbr.to_numpy()
-    lists = [nbr[i, :cnt[i]] for i in range(s.n)]
-    has_fluid = np.array([(kind[ls] == 0).any() for ls in lists])
-    dry = ~wet & (kind == 1)
+    x = s.grid.x_ref.to_numpy()
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(-1)
+    near = (d2 < s.grid.cutoff ** 2) & act[None, :] & act[:, None]
+    np.fill_diagonal(near, False)
+    has_fluid = (near & (kind == 0)[None, :]).any(1)
+    dry = act & ~wet & (kind == 1)
     assert dry.sum() > 0.4 * (kind == 1).sum()          # the walls above the water
-    assert np.all(wet[kind == 0])
+    assert np.all(wet[act & (kind == 0)])
     assert not has_fluid[dry].any()
-    assert not any(has_fluid[lists[i]].any() for i in np.nonzero(dry)[0])
+    assert not (near[dry] & has_fluid[None, :]).any()
+    assert np.all(s.grid.count.to_numpy()[~wet] == 0)
     assert np.all(s.row_of.to_numpy()[dry] < 0)
 
 

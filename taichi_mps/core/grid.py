@@ -17,8 +17,8 @@ SCAN_BLOCK = 256        # cells per block of the parallel prefix sum
 @ti.data_oriented
 class NeighbourGrid:
     """Bins active particles into cells of size >= cutoff and lists, for every active non-dummy
-    particle, all active particles within ``cutoff`` (radius + skin), in cell order then index
-    order: the list is the same on every run and every thread count. It keeps the positions it
+    particle near fluid (``wet``, below), all active particles within ``cutoff`` (radius + skin), in
+    cell order then index order: the list is the same on every run and every thread count. It keeps the positions it
     was built at (``x_ref``) and the number of active particles then, so the caller can reuse
     the list while no particle has moved more than half the skin (a Verlet list).
 
@@ -26,8 +26,9 @@ class NeighbourGrid:
 
     ``wet[i]`` marks, at each build, the active non-dummy particles whose cell lies within two cells
     of a cell holding fluid: a particle's listed neighbours lie in the cells next to its own, so a
-    particle left unmarked has no fluid in its list, nor does any particle in its list. The pair
-    passes that only feed the pressure equation skip it (docs/performance.md).
+    particle left unmarked would have no fluid in its list, nor would any particle in its list. Such
+    a particle takes part in no pair pass of its own (it is neither a PPE row nor any row's
+    neighbour), so it gets no list (docs/performance.md).
     """
 
     def __init__(self, dim, n_particles, box_lo, box_hi, cutoff, capacity, real, serial):
@@ -145,11 +146,12 @@ class NeighbourGrid:
                         self.sorted[b + 1] = self.sorted[b]
                         b -= 1
                     self.sorted[b + 1] = v
+        self._mark_wet(active, kind)
         rc2 = self.cutoff * self.cutoff
         ti.loop_config(serialize=self.serial)
         for i in range(self.n):
             cnt = 0
-            if active[i] and kind[i] != DUMMY:
+            if self.wet[i]:
                 xi = x[i]
                 ci = self.cell_coord(xi)
                 for off in ti.static(ti.grouped(ti.ndrange(*([(-1, 2)] * self.dim)))):
@@ -172,7 +174,6 @@ class NeighbourGrid:
                     ti.atomic_add(self.overflow[None], 1)
                 ti.atomic_max(self.max_count[None], cnt)
             self.count[i] = ti.min(cnt, self.capacity)
-        self._mark_wet(active, kind)
 
     @ti.func
     def _dilate(self, src: ti.template(), dst: ti.template(), axis: ti.template()):
