@@ -30,9 +30,10 @@ def test_sizes_count_the_ppe_entries_by_brute_force():
     assert got["rows"] == len(unk) > 100
     assert got["nnz"] == int(((d < re) & (d > 0)).sum())
     # the passes' lists: the rows and the fluid are among the particles near fluid (the grid's wet
-    # mark), which are among all; here most of the wall stands dry above the water
+    # mark), the only ones with lists; here most of the wall stands dry above the water
     assert got["entries_rows"] <= got["entries_wet"] and got["entries_fluid"] <= got["entries_wet"]
-    assert got["entries_wet"] < got["entries"]
+    assert got["entries_wet"] == got["entries"]
+    assert (s.grid.wet.to_numpy() != 0).sum() < ((s.kind.to_numpy() != 2) & act).sum()
     # the solve's model grows with the matrix: one more stored entry costs one value and one index
     more = dict(got, nnz=got["nnz"] + 1)
     for pre in ("ssor", "jacobi"):
