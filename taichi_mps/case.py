@@ -265,9 +265,10 @@ class Solver:
     skin: float = _opt(0.5, lo=0.0, hi=2.0, doc="neighbour-list skin beyond the largest radius [l0]")
     max_neighbours: int = _opt(0, lo=0, doc="neighbour capacity per particle (0 = automatic)")
     cg_check_every: int = _opt(4, lo=1, hi=64, doc="PCG iterations between convergence checks")
-    preconditioner: str = _opt("auto", choices=("auto", "jacobi", "ssor", "mg"),
+    preconditioner: str = _opt("auto", choices=("auto", "jacobi", "ssor", "dilu", "mg"),
                                doc="PCG preconditioner: 'ssor' (symmetric SOR with Eisenstat's trick; serial "
-                                   "loops, i.e. the CPU), 'mg' (aggregation multigrid on the neighbour grid's "
+                                   "loops, i.e. the CPU), 'dilu' (diagonal incomplete factorisation in the same "
+                                   "form, relaxed by ilu_alpha; serial loops), 'mg' (aggregation multigrid on the neighbour grid's "
                                    "cells, W-cycle with multicolour Gauss-Seidel sweeps; any backend, the same "
                                    "answer serial or parallel), 'jacobi' (any backend); 'auto' = ssor on the "
                                    "CPU, jacobi elsewhere")
@@ -277,6 +278,9 @@ class Solver:
                           "both so (with 'parallel' the CPU's PCG takes 'jacobi' or 'mg')")
     ssor_omega: float = _opt(1.6, lo=0.0, hi=2.0, lo_open=True, hi_open=True,
                              doc="SSOR relaxation factor (0 < omega < 2)")
+    ilu_alpha: float = _opt(1.0, lo=0.0, hi=1.0,
+                            doc="'dilu' relaxation: 0 = D-ILU (keeps A's diagonal), 1 = modified ILU (keeps "
+                                "A's row sums; the fewest iterations on the PPE, docs/performance.md)")
     reorder_every: int = _opt(10, lo=1, doc="steps between re-sorting the PPE rows by height, then x "
                                             "(the order SSOR converges fastest in)")
 

@@ -117,7 +117,7 @@ def load_dense(solver, A):
     solver.set_rows(rows, np.diag(A).copy())
 
 
-@pytest.mark.parametrize("serial,pre", [(True, "jacobi"), (False, "jacobi"), (True, "ssor")])
+@pytest.mark.parametrize("serial,pre", [(True, "jacobi"), (False, "jacobi"), (True, "ssor"), (True, "dilu")])
 def test_pcg_equals_dense_solve(serial, pre):
     rng = np.random.default_rng(7)
     n, cap = 300, 40
@@ -168,13 +168,79 @@ def test_ssor_needs_fewer_iterations_than_jacobi_on_a_lattice_laplacian():
     assert its["ssor"] < 0.5 * its["jacobi"], its
 
 
-def test_pcg_rejects_ssor_in_parallel_mode():
+@pytest.mark.parametrize("alpha", [0.0, 0.5, 1.0])
+def test_dilu_pivots_keep_the_diagonal_or_the_row_sums(alpha):
+    """The D-ILU preconditioner M = (D~ + L) D~^-1 (D~ + U), built densely from the pivots the solver
+    computed: the pivots follow the recurrence D~_i = a_ii - sum_{j<i} a_ij (alpha s_j + (1 - alpha) a_ji)
+    / D~_j (s_j: row j's sum right of the diagonal), so that with alpha = 0 M has A's diagonal and with
+    alpha = 1 A's row sums; M is symmetric positive definite. Exact up to round-off (1e-12 of the
+    entries)."""
+    rng = np.random.default_rng(3)
+    n = 120
+    A = random_spd(n, rng)
+    solver = PCG(n, 40, ti.f64, True, tol=1e-12, max_iter=500, preconditioner="dilu", ilu_alpha=alpha)
+    load_dense(solver, A)
+    solver.b.from_numpy(rng.standard_normal(n))
+    solver.x.fill(0.0)
+    it, res, ok = solver.solve()
+    assert ok
+    got = solver.dtil.to_numpy()[:n]
+    want = np.zeros(n)
+    for i in range(n):
+        acc = sum(A[i, j] * (alpha * A[j, j + 1:].sum() + (1 - alpha) * A[j, i]) / want[j] for j in range(i) if A[i, j])
+        want[i] = A[i, i] - acc
+    assert np.allclose(got, want, rtol=1e-12, atol=0)
+    L, U = np.tril(A, -1), np.triu(A, 1)
+    M = (np.diag(got) + L) @ np.diag(1 / got) @ (np.diag(got) + U)
+    scale = np.abs(A).max()
+    if alpha == 0.0:
+        assert np.allclose(np.diag(M), np.diag(A), rtol=0, atol=1e-12 * scale)
+    if alpha == 1.0:
+        assert np.allclose(M.sum(1), A.sum(1), rtol=0, atol=1e-12 * scale * n)
+    assert np.allclose(M, M.T, atol=1e-12 * scale) and np.linalg.eigvalsh(M).min() > 0
+
+
+def lattice_laplacian_rows(k):
+    """The 5-point Laplacian on a k x k grid with a Dirichlet edge, rows in lexicographic order."""
+    rows = []
+    for i in range(k):
+        for j in range(k):
+            rows.append([((i + di) * k + j + dj, -1.0) for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))
+                         if 0 <= i + di < k and 0 <= j + dj < k])
+    return rows, np.full(k * k, 4.0)
+
+
+def test_modified_ilu_iterations_grow_as_the_square_root_of_the_resolution():
+    """CG iterations on the 5-point Laplacian from a 32 x 32 to a 128 x 128 grid (tol 1e-10, b = 1).
+    Modified ILU's condition number grows as h^-1, so its iterations about double over the fourfold
+    refinement; SSOR at a fixed omega = 1.6 (the solver's) tends to h^-2, fourfold, once h is small
+    against 2 - omega. The bars: modified ILU grows at most 2.5x and needs fewer iterations than SSOR
+    on the finer grid."""
+    its = {}
+    for pre in ("ssor", "dilu"):
+        for k in (32, 128):
+            rows, diag = lattice_laplacian_rows(k)
+            solver = PCG(k * k, 4, ti.f64, True, tol=1e-10, max_iter=5000, check_every=1, preconditioner=pre,
+                         ilu_alpha=1.0)
+            solver.set_rows(rows, diag)
+            solver.b.from_numpy(np.ones(k * k))
+            solver.x.fill(0.0)
+            it, res, ok = solver.solve()
+            assert ok
+            its[pre, k] = it
+    assert its["dilu", 128] <= 2.5 * its["dilu", 32], its
+    assert its["dilu", 128] < its["ssor", 128], its
+    assert its["ssor", 128] / its["ssor", 32] > its["dilu", 128] / its["dilu", 32], its
+
+
+@pytest.mark.parametrize("pre", ["ssor", "dilu"])
+def test_pcg_rejects_ssor_in_parallel_mode(pre):
     with pytest.raises(ValueError, match="serial"):
-        PCG(4, 2, ti.f64, False, tol=1e-8, max_iter=10, preconditioner="ssor")
+        PCG(4, 2, ti.f64, False, tol=1e-8, max_iter=10, preconditioner=pre)
 
 
 def test_pcg_zero_rhs_gives_zero():
-    for pre in ("jacobi", "ssor"):
+    for pre in ("jacobi", "ssor", "dilu"):
         solver = PCG(4, 2, ti.f64, True, tol=1e-8, max_iter=10, preconditioner=pre)
         solver.set_rows([[], [], [], []], np.full(4, 2.0))
         solver.b.fill(0.0)

@@ -25,7 +25,7 @@ def jacobi_run():
     return _run("jacobi")
 
 
-@pytest.mark.parametrize("pre", ["ssor", "mg"])
+@pytest.mark.parametrize("pre", ["ssor", "dilu", "mg"])
 def test_ssor_and_multigrid_steps_equal_the_jacobi_step(jacobi_run, pre):
     """The preconditioners solve the same PPE to a relative residual of 1e-12, so after 60 steps
     (0.03 s, the water falling and the dam moving) positions may differ only by round-off carried

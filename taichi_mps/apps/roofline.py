@@ -99,7 +99,7 @@ def solve_bytes(s, real_bytes, preconditioner, check_every=4, mg=None):
     product, 12 vector passes; the multigrid: the CG's product and 14 vector passes, plus its cycle
     (``mg_cycle_bytes``)."""
     R, rows, nnz = real_bytes, s["rows"], s["nnz"]
-    if preconditioner == "ssor":
+    if preconditioner in ("ssor", "dilu"):     # D-ILU: SSOR's sweeps, its pivots once a solve (stage_bytes)
         return matrix_pass(s, R) + 18 * rows * R + (matrix_pass(s, R, 0.5) + 3 * rows * R) / check_every
     if preconditioner == "jacobi":
         return matrix_pass(s, R) + 12 * rows * R
@@ -165,7 +165,8 @@ def stage_bytes(s, real_bytes, cg_iters, preconditioner, rebuild_share, check_ev
         "ppe_assemble": N * (11 * I32 + vec + 4 * R) + row_lists + rows * (5 * I32 + 3 * R) + nnz * (R + I32),
         # the CG iterations, its start (one residual) and the scatter of P to the particles
         "ppe_solve": cg_iters * solve_bytes(s, R, preconditioner, check_every, mg)
-        + (matrix_pass(s, R) + 4 * rows * R) + N * (I32 + R),
+        + (matrix_pass(s, R) + 4 * rows * R) + N * (I32 + R)
+        + (matrix_pass(s, R) + 3 * rows * R if preconditioner == "dilu" else 0.0),
         # gradient pass: active, kind, x, u*, P, the list; write v, x; then the checks and measures
         "corrector": N * (2 * I32 + 4 * vec + R) + fluid_lists + N * (2 * I32 + 2 * vec + 2 * R),
     }

@@ -28,29 +28,40 @@ The solution is carried untransformed (x += alpha t), and convergence is tested 
 residual r = (D/w + L) r^ every ``check_every`` iterations, so the criterion is the same as
 Jacobi's. The rows' order matters to SSOR: the caller numbers them lexicographically (by height,
 then x), which on the PPE of a dam break needs about a third of Jacobi's iterations.
+
+``"dilu"`` (serial mode only) is a diagonal incomplete factorisation in the same form,
+M = (D~ + L) D~^-1 (D~ + U), with the pivots D~ from one pass over the lower triangle instead of
+D/w (``_pivots``; relaxed between D-ILU and modified ILU by ``ilu_alpha``); the sweeps are SSOR's
+with D~ in place of D/w, so an iteration costs the same.
 """
 
 import taichi as ti
 
 RZ, RR, BB, PQ, ALPHA, BETA, RZNEW, TOL2 = range(8)
 REDUCE_BLOCK = 128      # rows per partial sum of the multigrid PCG's dot products
+PIVOT_MIN = 1e-6        # D-ILU: the least pivot kept, as a share of the row's diagonal
 
 
 @ti.data_oriented
 class PCG:
     def __init__(self, n_max, capacity, real, serial, tol, max_iter, check_every=4,
-                 preconditioner="jacobi", omega=1.6, cells=None, mg_options=None):
-        if preconditioner not in ("jacobi", "ssor", "mg"):
-            raise ValueError(f"preconditioner {preconditioner!r}: expected 'jacobi', 'ssor' or 'mg'")
-        if preconditioner == "ssor" and not serial:
+                 preconditioner="jacobi", omega=1.6, cells=None, mg_options=None, ilu_alpha=1.0):
+        if preconditioner not in ("jacobi", "ssor", "dilu", "mg"):
+            raise ValueError(f"preconditioner {preconditioner!r}: expected 'jacobi', 'ssor', 'dilu' or 'mg'")
+        if preconditioner in ("ssor", "dilu") and not serial:
             raise ValueError(f"the {preconditioner!r} preconditioner needs serial loops (CPU); "
                              "use 'jacobi' in parallel mode")
         if preconditioner == "mg" and cells is None:
             raise ValueError("the 'mg' preconditioner needs the cell grid: cells = (dim, dims)")
         if not 0.0 < omega < 2.0:
             raise ValueError(f"SSOR omega = {omega}: expected 0 < omega < 2")
+        if not 0.0 <= ilu_alpha <= 1.0:
+            raise ValueError(f"D-ILU alpha = {ilu_alpha}: expected 0 <= alpha <= 1")
         self.preconditioner = preconditioner
-        self.ssor = preconditioner == "ssor"
+        # D-ILU shares SSOR's Eisenstat sweeps: only the pivots D~ differ (D/w for SSOR)
+        self.ssor = preconditioner in ("ssor", "dilu")
+        self.dilu = preconditioner == "dilu"
+        self.ilu_alpha = float(ilu_alpha)
         self.omega = float(omega)
         self.n_max = int(n_max)
         self.capacity = int(capacity)
@@ -74,7 +85,8 @@ class PCG:
         self.q = ti.field(real, n_max)
         if self.ssor:
             self.t = ti.field(real, n_max)
-            self.dinv = ti.field(real, n_max)   # w / D
+            self.dtil = ti.field(real, n_max)   # D-ILU's pivots D~ (SSOR's D/w is taken as it goes)
+            self.dinv = ti.field(real, n_max)   # 1 / D~
             self.y = ti.field(real, n_max)
         self.has_mg = preconditioner == "mg"     # a plain bool, for ti.static in the caller's kernels
         self.mg = None
@@ -230,12 +242,55 @@ class PCG:
     # ------------------------------------------------------------------ serial SSOR (Eisenstat)
     @ti.func
     def _true_rr(self, m, w):
-        """|r|^2 of the true residual r = (D/w + L) r^ (r^ held in r)."""
+        """|r|^2 of the true residual r = (D~ + L) r^ (r^ held in r)."""
         rr = 0.0
         for i in range(m):
-            ri = self.diag[i] / w * self.r[i] + self._lower_dot(i, self.r)
+            ri = 0.0
+            if ti.static(self.dilu):
+                ri = self.dtil[i] * self.r[i] + self._lower_dot(i, self.r)
+            else:       # SSOR's own expressions, kept as they were: the same bits as before D-ILU
+                ri = self.diag[i] / w * self.r[i] + self._lower_dot(i, self.r)
             rr += ri * ri
         return rr
+
+    @ti.func
+    def _scale(self, i, v, w):
+        """(D~ v)_i; SSOR's (D/w) in its original order of operations."""
+        res = 0.0
+        if ti.static(self.dilu):
+            res = v * self.dtil[i]
+        else:
+            res = v * self.diag[i] / w
+        return res
+
+    @ti.func
+    def _pivots(self, m, w):
+        """The pivots D~ of M = (D~ + L) D~^-1 (D~ + U). SSOR: D/w. D-ILU (Pommerell's diagonal ILU,
+        relaxed): D~_i = a_ii - sum_{j<i} a_ij (alpha s_j + (1 - alpha) a_ji) / D~_j, s_j = sum_{k>j} a_jk
+        the upper part of row j's sum; alpha = 0 keeps the diagonal of A (D-ILU), alpha = 1 its row
+        sums (modified ILU), whose condition number grows as h^-1 where D-ILU's grows as h^-2. Any
+        positive pivots make M symmetric positive definite; a pivot below PIVOT_MIN a_ii (lost to
+        cancellation) is replaced by a_ii."""
+        if ti.static(self.dilu):
+            a = self.ilu_alpha
+            for i in range(m):
+                su = 0.0
+                for k in range(self.ubeg[i], self.uend[i]):
+                    su += self.val[k]
+                self.y[i] = su
+            for i in range(m):
+                acc = 0.0
+                for k in range(self.beg[i], self.beg[i] + self.nlo[i]):
+                    j = self.col[k]
+                    acc += self.val[k] * (a * self.y[j] + (1.0 - a) * self.val[k]) * self.dinv[j]
+                dt = self.diag[i] - acc
+                if dt < PIVOT_MIN * self.diag[i]:
+                    dt = self.diag[i]      # a pivot lost to cancellation: the row's own diagonal keeps M positive
+                self.dtil[i] = dt
+                self.dinv[i] = 1.0 / dt
+        else:
+            for i in range(m):
+                self.dinv[i] = w / self.diag[i]
 
     @ti.kernel
     def _solve_ssor(self):
@@ -246,8 +301,7 @@ class PCG:
             self._start()
             bb = 0.0
             rr = 0.0
-            for i in range(m):
-                self.dinv[i] = w / self.diag[i]
+            self._pivots(m, w)
             for i in range(m):
                 ri = self.b[i] - self._apply(i, self.x)
                 bb += self.b[i] * self.b[i]
@@ -265,7 +319,7 @@ class PCG:
             for i in range(m):
                 rh = (self.q[i] - self._lower_dot(i, self.r)) * self.dinv[i]
                 self.r[i] = rh
-                self.z[i] = rh * self.diag[i] / w
+                self.z[i] = self._scale(i, rh, w)
                 self.p[i] = self.z[i]
                 rz += rh * self.z[i]
             beta = 0.0
@@ -281,7 +335,12 @@ class PCG:
                 pq = 0.0
                 for i in range(m):
                     di = self.diag[i]
-                    yi = (self.p[i] + (di - 2.0 * di / w) * self.t[i] - self._lower_dot(i, self.y)) * self.dinv[i]
+                    c = 0.0
+                    if ti.static(self.dilu):
+                        c = di - 2.0 * self.dtil[i]
+                    else:
+                        c = di - 2.0 * di / w
+                    yi = (self.p[i] + c * self.t[i] - self._lower_dot(i, self.y)) * self.dinv[i]
                     self.y[i] = yi
                     pq += self.p[i] * (self.t[i] + yi)
                 alpha = 0.0
@@ -292,7 +351,7 @@ class PCG:
                     self.x[i] += alpha * self.t[i]
                     rh = self.r[i] - alpha * (self.t[i] + self.y[i])
                     self.r[i] = rh
-                    self.z[i] = rh * self.diag[i] / w
+                    self.z[i] = self._scale(i, rh, w)
                     rznew += rh * self.z[i]
                 beta = 0.0
                 if rz > 0.0:

@@ -171,13 +171,13 @@ class MPSSolver:
         pre = case.solver.preconditioner
         if pre == "auto":
             pre = "ssor" if self.serial_cg else "jacobi"
-        if pre == "ssor" and not self.serial_cg:
+        if pre in ("ssor", "dilu") and not self.serial_cg:
             raise CaseError(f"solver.preconditioner = {pre!r}: expected 'jacobi', 'mg' or 'auto' on this backend, "
                             "since its sweeps are sequential and run on the CPU only")
         n_rows_max = int((self.parts.kind != DUMMY).sum())    # dummies never get a PPE row
         self.pcg = PCG(n_rows_max, cap, real, self.serial_cg, case.solver.cg_tol, case.solver.cg_max_iter,
                        case.solver.cg_check_every, pre, case.solver.ssor_omega,
-                       cells=(self.dim, self.grid.dims))
+                       cells=(self.dim, self.grid.dims), ilu_alpha=case.solver.ilu_alpha)
         self.row_of = ti.field(ti.i32, N)
         self.part_of = ti.field(ti.i32, N)
         self.row_room = ti.field(ti.i32, N)          # non-dummy neighbours within re_lap: a row's entries
