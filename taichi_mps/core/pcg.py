@@ -85,7 +85,8 @@ class PCG:
         self.q = ti.field(real, n_max)
         if self.ssor:
             self.t = ti.field(real, n_max)
-            self.dtil = ti.field(real, n_max)   # D-ILU's pivots D~ (SSOR's D/w is taken as it goes)
+            self.dtil = ti.field(real, n_max if self.dilu else 1)   # D-ILU's pivots D~ (SSOR's D/w: as it goes)
+            self.cdg = ti.field(real, n_max if self.dilu else 1)    # D - 2 D~, the forward sweep's
             self.dinv = ti.field(real, n_max)   # 1 / D~
             self.y = ti.field(real, n_max)
         self.has_mg = preconditioner == "mg"     # a plain bool, for ti.static in the caller's kernels
@@ -288,6 +289,7 @@ class PCG:
                     dt = self.diag[i]      # a pivot lost to cancellation: the row's own diagonal keeps M positive
                 self.dtil[i] = dt
                 self.dinv[i] = 1.0 / dt
+                self.cdg[i] = self.diag[i] - 2.0 * dt
         else:
             for i in range(m):
                 self.dinv[i] = w / self.diag[i]
@@ -337,7 +339,7 @@ class PCG:
                     di = self.diag[i]
                     c = 0.0
                     if ti.static(self.dilu):
-                        c = di - 2.0 * self.dtil[i]
+                        c = self.cdg[i]
                     else:
                         c = di - 2.0 * di / w
                     yi = (self.p[i] + c * self.t[i] - self._lower_dot(i, self.y)) * self.dinv[i]
