@@ -85,7 +85,8 @@ def test_suite_table_and_thread_speedup():
 
 def test_suite_configurations_run_the_multigrid_beside_jacobi_on_a_gpu():
     from taichi_mps.apps.bench import configurations
-    assert configurations("cpu") == [(1, "f64", None), (2, "f64", None), (1, "f32", None), (2, "f32", None)]
+    assert configurations("cpu") == [(1, "f64", None), (2, "f64", None), (1, "f32", None), (2, "f32", None),
+                                     (1, "f64", "dilu"), (2, "f64", "dilu")]
     gpu = configurations("cuda")
     assert sorted((p, pre) for _, p, pre in gpu) == [("f32", "jacobi"), ("f32", "mg"), ("f64", "jacobi"),
                                                      ("f64", "mg")]
@@ -94,6 +95,9 @@ def test_suite_configurations_run_the_multigrid_beside_jacobi_on_a_gpu():
             dict(name="a", precision="f64", threads=1, preconditioner="ssor", median_ms_per_step=99.0),
             dict(name="a", precision="f64", threads=2, preconditioner="mg", median_ms_per_step=5.0)]
     assert speedups(runs) == {"a f64": pytest.approx(2.0)}      # the same preconditioner's 1-thread run
+    asked = [dict(r, overrides=['solver.preconditioner="dilu"'], preconditioner="dilu", median_ms_per_step=m)
+             for r, m in ((runs[0], 8.0), (runs[2], 6.0))]
+    assert speedups(runs + asked) == {"a f64": pytest.approx(2.0), "a f64 dilu": pytest.approx(8.0 / 6.0)}
 
 
 def test_bench_command_line_refusals(capsys):
@@ -132,8 +136,8 @@ def test_the_suite_reuses_its_scratch_json_for_every_configuration(monkeypatch):
 
     monkeypatch.setattr(bench_mod, "run_captured", child)
     res = run_suite(CASES, only=[SUITE[0][0]], log=lambda m: None)
-    assert len(codes) == 4 + 2 and set(codes) == {0}           # 4 configurations, then cold and warm start-up
-    assert len(res["runs"]) == 4 and set(res["startup"]) == {"cold", "warm"}
+    assert len(codes) == 6 + 2 and set(codes) == {0}           # 6 configurations, then cold and warm start-up
+    assert len(res["runs"]) == 6 and set(res["startup"]) == {"cold", "warm"}
 
 
 def test_stability_study_classifies_outcomes(tmp_path, monkeypatch):

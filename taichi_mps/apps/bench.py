@@ -104,9 +104,10 @@ def _child(case_path, sets, warmup, steps, threads, arch, json_path, env=None):
 
 def configurations(arch):
     """(threads, precision, preconditioner) triples: 1 and 2 threads on the CPU with its default
-    preconditioner; on a GPU the device's own threads, with Jacobi and with the multigrid."""
+    preconditioner, and in f64 with the modified incomplete factorisation beside it; on a GPU the
+    device's own threads, with Jacobi and with the multigrid."""
     if arch == "cpu":
-        return [(t, p, None) for p in ("f64", "f32") for t in (1, 2)]
+        return [(t, p, None) for p in ("f64", "f32") for t in (1, 2)] + [(t, "f64", "dilu") for t in (1, 2)]
     return [(None, p, pre) for p in ("f64", "f32") for pre in ("jacobi", "mg")]
 
 
@@ -167,8 +168,16 @@ def speedups(runs):
             one = [q for q in runs if q["name"] == r["name"] and q["precision"] == r["precision"] and q["threads"] == 1
                    and q.get("preconditioner") == r.get("preconditioner")]
             if one:
-                out[f"{r['name']} {r['precision']}"] = one[0]["median_ms_per_step"] / r["median_ms_per_step"]
+                out[f"{r['name']} {r['precision']}{_asked(r)}"] = one[0]["median_ms_per_step"] / r["median_ms_per_step"]
     return out
+
+
+def _asked(r):
+    """' NAME' where the run set its preconditioner (beside the default's run), else ''."""
+    for o in r.get("overrides", []):
+        if o.startswith("solver.preconditioner="):
+            return " " + o.split("=", 1)[1].strip('"')
+    return ""
 
 
 def suite_table(results):
