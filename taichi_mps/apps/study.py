@@ -319,9 +319,11 @@ EQUIV_REFERENCE = ("f64", 1e-10, (), 1)
 # tolerance and two looser ones; one with the reference's settings whose rows are re-sorted every
 # 11 steps instead of 10: only the round-off differs, so it shows how far round-off alone moves
 # each measure of this flow; and one a hundred times tighter than the reference, which shows
-# whether the reference itself has converged in the tolerance
+# whether the reference itself has converged in the tolerance; and the reference's settings with the
+# modified incomplete factorisation in place of SSOR: the same equation solved to the same residual
 EQUIV_CANDIDATES = (("defaults", None, (), 2), ("f64", 1e-8, (), 1), ("f64", 1e-6, (), 1), ("f32", 1e-6, (), 1),
-                    ("f64", 1e-10, ("solver.reorder_every=11",), 1), ("f64", 1e-12, (), 1))
+                    ("f64", 1e-10, ("solver.reorder_every=11",), 1), ("f64", 1e-12, (), 1),
+                    ("f64", 1e-10, ("solver.preconditioner=dilu",), 1))
 
 
 def _equiv_name(prec, tol, extra=(), threads=1):
