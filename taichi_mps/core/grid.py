@@ -18,9 +18,10 @@ SCAN_BLOCK = 256        # cells per block of the parallel prefix sum
 class NeighbourGrid:
     """Bins active particles into cells of size >= cutoff and lists, for every active non-dummy
     particle near fluid (``wet``, below), all active particles within ``cutoff`` (radius + skin), in
-    cell order then index order: the list is the same on every run and every thread count. It keeps the positions it
-    was built at (``x_ref``) and the number of active particles then, so the caller can reuse
-    the list while no particle has moved more than half the skin (a Verlet list).
+    cell order then index order: the list is the same on every run and every thread count. It
+    keeps the positions it was built at (``x_ref``) and the number of active particles then, so
+    the caller can reuse the list while no particle has moved more than half the skin (a Verlet
+    list).
 
     Overflow of the per-particle capacity is counted in ``overflow`` and reported by the caller.
 
