@@ -44,6 +44,11 @@ class SimulationError(RuntimeError):
     """The run cannot go on (NaN/Inf, Courant limit, capacity overflow)."""
 
 
+# a pair loop compares |r|^2 with re^2 R2_MARGIN before taking the square root: the margin lies far above
+# the root's rounding (f32 included), so the exact test r < re that follows decides as it did alone
+R2_MARGIN = 1.0 + 1e-5
+
+
 @ti.func
 def _add(a, b):
     return a + b
@@ -271,9 +276,8 @@ class MPSSolver:
         the one neighbour loop of the solver."""
         acc = init
         xi = self.x[i]
-        # |r_ij|^2 against re^2 first, with a margin far above the square root's rounding, so the
-        # square root is taken only near or inside re and the test r < re decides as it did alone
-        re2 = re * re * (1.0 + 1e-5)
+        # |r_ij|^2 against re^2 first (R2_MARGIN), so the square root is taken only near or inside re
+        re2 = re * re * R2_MARGIN
         for k in range(self.grid.count[i]):
             j = self.grid.nbr[i, k]
             rij = self.x[j] - xi
@@ -595,7 +599,7 @@ class MPSSolver:
             up = self.pcg.uend[r]
             near_surface = 0
             hydro = 0.0                 # sum w g.(r_i - r_j) of a wall row (model.wall_pressure = 'neumann')
-            re2 = ti.static(max(self.const.re_n, self.const.re_lap) ** 2 * (1.0 + 1e-5))   # as in nreduce
+            re2 = ti.static(max(self.const.re_n, self.const.re_lap) ** 2 * R2_MARGIN)
             for k in range(self.grid.count[i]):
                 j = self.grid.nbr[i, k]
                 d2 = (self.x[j] - xi).norm_sqr()
