@@ -312,8 +312,9 @@ def main(argv=None):
                                 log=lambda m: print(m, file=sys.stderr, flush=True))
             for srow in summarise(rows):
                 print(f"T = {srow['T']}: {srow['members']} members, arrival {srow['arrival_mean']:.4f} s "
-                      f"(cv {100 * srow['arrival_cv']:.2f} %), first peak {srow['peak_mean']:.0f} Pa "
-                      f"(cv {100 * srow['peak_cv']:.1f} %)")
+                      f"(cv {100 * srow['arrival_cv']:.2f} %, 90 % interval {100 * srow['arrival_cv_lo']:.2f}"
+                      f"-{100 * srow['arrival_cv_hi']:.2f} %), first peak {srow['peak_mean']:.0f} Pa "
+                      f"(cv {100 * srow['peak_cv']:.1f} %, {100 * srow['peak_cv_lo']:.1f}-{100 * srow['peak_cv_hi']:.1f} %)")
             print(f"ensemble written to {args.out}")
             return 0 if all(r["status"] == "completed" for r in rows) else 1
         if args.command == "sweep":

@@ -5,8 +5,8 @@ a Dask scheduler), so that chaotic measures such as impact peaks come with their
 ``ensemble.csv`` has one row per member: ``T`` (the dam's withdrawal time [s], blank for a case
 without a dam), ``member``, ``status``, ``arrival_s`` and ``first_peak_Pa`` of the probe (the
 largest filtered pressure within 0.25 s after arrival, ``measures.first_impact``);
-``ENSEMBLE.md`` gives per T the members, the means, standard deviations and coefficients of
-variation.
+``ENSEMBLE.md`` gives per T the members, the means with their standard errors, the standard
+deviations, and the coefficients of variation with their 90 % intervals (``analysis.stats``).
 """
 import csv
 import io
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from taichi_mps.analysis.stats import cv_interval
 from taichi_mps.case import CaseError
 from taichi_mps.io.files import atomic_write_text, load_summary
 from taichi_mps.apps.sweep import sweep
@@ -92,15 +93,22 @@ def _stats(v):
     return m, sd, (sd / abs(m) if m else math.nan), len(v)
 
 
+CV_LEVEL = 0.9      # the level of the coefficients of variation's intervals in ENSEMBLE.md
+
+
 def summarise(rows):
-    """Per T: (T, members, arrival mean, sd, cv, first peak mean, sd, cv)."""
+    """Per T: the members, and for the arrival and the first peak the mean, its standard error, the
+    sd, the cv and the cv's CV_LEVEL interval (``arrival_cv_lo``, ``arrival_cv_hi``, ...)."""
     out = []
     for T in sorted({r["T"] for r in rows}, key=lambda t: float(t) if t != "" else -1.0):
         sel = [r for r in rows if r["T"] == T and r["status"] == "completed"]
-        a = _stats([r["arrival_s"] for r in sel])
-        p = _stats([r["first_peak_Pa"] for r in sel])
-        out.append(dict(T=T, members=len(sel), arrival_mean=a[0], arrival_sd=a[1], arrival_cv=a[2],
-                        peak_mean=p[0], peak_sd=p[1], peak_cv=p[2]))
+        row = dict(T=T, members=len(sel))
+        for name, col in (("arrival", "arrival_s"), ("peak", "first_peak_Pa")):
+            m, sd, cv, n = _stats([r[col] for r in sel])
+            lo, hi = cv_interval(sd, m, n, CV_LEVEL)
+            row.update({f"{name}_mean": m, f"{name}_se": sd / math.sqrt(n) if n else math.nan, f"{name}_sd": sd,
+                        f"{name}_cv": cv, f"{name}_cv_lo": lo, f"{name}_cv_hi": hi})
+        out.append(row)
     return out
 
 
@@ -113,11 +121,19 @@ def write_ensemble(rows, out):
         w.writerow([r["T"], r["member"], r["status"], f"{r['arrival_s']:.6g}", f"{r['first_peak_Pa']:.6g}"])
     atomic_write_text(out / "ensemble.csv", buf.getvalue())
     L = ["# Ensemble", "", "Members differ only in their initial fluid positions (`water.jitter`, one `water.seed` "
-         "each). First peak: the largest filtered probe pressure within 0.25 s after arrival.", "",
-         "| T [s] | members | arrival mean [s] | sd [s] | cv | first peak mean [Pa] | sd [Pa] | cv |",
-         "|---|---|---|---|---|---|---|---|"]
+         "each). First peak: the largest filtered probe pressure within 0.25 s after arrival. Each mean is "
+         "given with its standard error (sd / sqrt(members)); each coefficient of variation with its "
+         f"{100 * CV_LEVEL:.0f} % interval for normally distributed members (chi-square on members - 1).", "",
+         "| T [s] | members | arrival mean ± se [s] | sd [s] | cv | cv interval | "
+         "first peak mean ± se [Pa] | sd [Pa] | cv | cv interval |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def pct(v, d):
+        return f"{100 * v:.{d}f}" if math.isfinite(v) else "–"
     for s in summarise(rows):
-        L.append(f"| {s['T']} | {s['members']} | {s['arrival_mean']:.4f} | {s['arrival_sd']:.4f} | "
-                 f"{100 * s['arrival_cv']:.2f} % | {s['peak_mean']:.0f} | {s['peak_sd']:.0f} | "
-                 f"{100 * s['peak_cv']:.1f} % |")
+        L.append(f"| {s['T']} | {s['members']} | {s['arrival_mean']:.4f} ± {s['arrival_se']:.4f} | "
+                 f"{s['arrival_sd']:.4f} | {pct(s['arrival_cv'], 2)} % | "
+                 f"{pct(s['arrival_cv_lo'], 2)} … {pct(s['arrival_cv_hi'], 2)} % | "
+                 f"{s['peak_mean']:.0f} ± {s['peak_se']:.0f} | {s['peak_sd']:.0f} | {pct(s['peak_cv'], 1)} % | "
+                 f"{pct(s['peak_cv_lo'], 1)} … {pct(s['peak_cv_hi'], 1)} % |")
     atomic_write_text(out / "ENSEMBLE.md", "\n".join(L) + "\n")

@@ -1,0 +1,74 @@
+"""The ensembles' sampling statistics (analysis/stats.py) against tabulated values and by simulation."""
+import math
+
+import numpy as np
+import pytest
+
+from taichi_mps.analysis.stats import chi2_cdf, chi2_quantile, cv_interval
+
+
+# chi-square quantiles as printed in standard tables (e.g. NIST/SEMATECH e-Handbook, table 1.3.6.7.4),
+# to the 3-4 decimals they give: the tolerance is half a unit of the table's last digit
+TABLE = [(1, 0.05, 0.004, 5e-4), (1, 0.95, 3.841, 5e-4), (7, 0.05, 2.167, 5e-4), (7, 0.95, 14.067, 5e-4),
+         (15, 0.05, 7.261, 5e-4), (15, 0.95, 24.996, 5e-4), (30, 0.05, 18.493, 5e-4), (30, 0.95, 43.773, 5e-4)]
+
+
+@pytest.mark.parametrize("k, p, x, tol", TABLE)
+def test_chi2_quantile_matches_the_table(k, p, x, tol):
+    assert chi2_quantile(p, k) == pytest.approx(x, abs=tol)
+
+
+def test_chi2_cdf_exact_cases():
+    """k = 2: F(x) = 1 - exp(-x/2) exactly; k = 1: F(x) = erf(sqrt(x/2)). Both to 1e-12 (the series and
+    the continued fraction stop at 1e-16 relative)."""
+    for x in (0.01, 0.5, 1.0, 3.0, 10.0, 40.0):
+        assert chi2_cdf(x, 2) == pytest.approx(1.0 - math.exp(-x / 2), abs=1e-12)
+        assert chi2_cdf(x, 1) == pytest.approx(math.erf(math.sqrt(x / 2)), abs=1e-12)
+    assert chi2_quantile(0.5, 2) == pytest.approx(2 * math.log(2), rel=1e-10)
+
+
+def test_cv_interval_covers_the_true_cv_at_its_level():
+    """4 000 ensembles of 8 normal members with cv 0.1: the 90 % interval holds the true cv in
+    90 % of them. The binomial sd of the share is 0.5 %; the bar, 2 %, also takes in the mean's own
+    error, which the interval leaves out (a few per cent of the mean at cv 0.1)."""
+    rng = np.random.default_rng(7)
+    hits = 0
+    trials = 4000
+    for _ in range(trials):
+        v = rng.normal(1000.0, 100.0, 8)
+        lo, hi = cv_interval(float(v.std(ddof=1)), float(v.mean()), 8, 0.9)
+        hits += lo <= 0.1 <= hi
+    assert abs(hits / trials - 0.9) < 0.02
+
+
+def test_cv_interval_edges():
+    assert all(math.isnan(v) for v in cv_interval(1.0, 10.0, 1))
+    lo, hi = cv_interval(8.5, 100.0, 8, 0.9)
+    # (n - 1) / chi2 quantiles of 7 degrees of freedom from the table above
+    assert lo == pytest.approx(0.085 * math.sqrt(7 / 14.067), rel=1e-4)
+    assert hi == pytest.approx(0.085 * math.sqrt(7 / 2.167), rel=1e-4)
+    with pytest.raises(ValueError):
+        chi2_quantile(1.0, 3)
+
+
+def test_ensemble_md_gives_each_mean_its_standard_error_and_each_cv_its_interval(tmp_path):
+    """Three members at T = 0.2 with arrivals 0.30, 0.31, 0.32 s and peaks 900, 1000, 1100 Pa: sd 0.01 s
+    and 100 Pa exactly, se sd / sqrt(3), and the cv's interval from the chi-square quantiles of 2 degrees
+    of freedom, which are exact: chi2_p(2) = -2 ln(1 - p)."""
+    from taichi_mps.apps.ensemble import summarise, write_ensemble
+    rows = [dict(T="0.2", member=k, status="completed", arrival_s=a, first_peak_Pa=p)
+            for k, (a, p) in enumerate([(0.30, 900.0), (0.31, 1000.0), (0.32, 1100.0)])]
+    rows.append(dict(T="0.2", member=3, status="failed", arrival_s=math.nan, first_peak_Pa=math.nan))
+    s, = summarise(rows)
+    assert s["members"] == 3
+    assert s["arrival_sd"] == pytest.approx(0.01, rel=1e-9) and s["peak_sd"] == pytest.approx(100.0, rel=1e-12)
+    assert s["peak_se"] == pytest.approx(100.0 / math.sqrt(3), rel=1e-12)
+    q_hi, q_lo = -2 * math.log(0.05), -2 * math.log(0.95)
+    assert s["peak_cv_lo"] == pytest.approx(0.1 * math.sqrt(2 / q_hi), rel=1e-9)
+    assert s["peak_cv_hi"] == pytest.approx(0.1 * math.sqrt(2 / q_lo), rel=1e-9)
+    write_ensemble(rows, tmp_path)
+    line = next(ln for ln in (tmp_path / "ENSEMBLE.md").read_text().splitlines() if ln.startswith("| 0.2 |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[:3] == ["0.2", "3", "0.3100 ± 0.0058"]
+    assert cells[6] == "1000 ± 58" and cells[7] == "100" and cells[8] == "10.0 %"
+    assert cells[9] == f"{100 * s['peak_cv_lo']:.1f} … {100 * s['peak_cv_hi']:.1f} %"
