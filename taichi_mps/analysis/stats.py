@@ -11,6 +11,7 @@ few per cent of the mean where the cv is). With eight members the 90 % interval 
 from about 0.7 to 1.8 times its estimate, so a cv a few tenths of a per cent on either side of a
 bar does not tell on which side the ensemble's true spread lies.
 """
+import functools
 import math
 
 
@@ -54,6 +55,7 @@ def chi2_cdf(x, k):
     return _lower_gamma_regularized(0.5 * k, 0.5 * x)
 
 
+@functools.lru_cache(maxsize=256)
 def chi2_quantile(p, k):
     """The x with chi2_cdf(x, k) = p, 0 < p < 1, by bisection (to 1e-12 relative)."""
     if not 0.0 < p < 1.0 or k < 1:
