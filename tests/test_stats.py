@@ -72,3 +72,37 @@ def test_ensemble_md_gives_each_mean_its_standard_error_and_each_cv_its_interval
     assert cells[:3] == ["0.2", "3", "0.3100 ± 0.0058"]
     assert cells[6] == "1000 ± 58" and cells[7] == "100" and cells[8] == "10.0 %"
     assert cells[9] == f"{100 * s['peak_cv_lo']:.1f} … {100 * s['peak_cv_hi']:.1f} %"
+
+
+def test_ensemble_tabulate_runs_nothing_and_lists_every_member_with_its_status(tmp_path, capsys):
+    """--tabulate writes ensemble.csv and ENSEMBLE.md from the member directories already there: a
+    completed member counts, a stopped one is listed with its status and left out of the means. Bad
+    input (no directory, a directory without members, no --members without --tabulate) stops with
+    exit code 2 and a message naming what was wrong."""
+    import csv
+    import json
+    from pathlib import Path
+    from taichi_mps.apps.cli import main
+    case = str(Path(__file__).resolve().parents[1] / "cases" / "gradual_dam_2d.toml")
+    out = tmp_path / "ens"
+    for seed, status, arr, peak in ((0, "completed", 0.31, 900.0), (1, "completed", 0.33, 1100.0),
+                                    (2, "interrupted", 0.30, 500.0)):
+        d = out / f"dam.T=0.2,water.seed={seed}"
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps(dict(status=status, probes=dict(
+            P1=dict(arrival_time=arr, first_peak_filtered=peak)))))
+    assert main(["ensemble", case, "--out", str(out), "--tabulate"]) == 0
+    rows = list(csv.DictReader(open(out / "ensemble.csv")))
+    assert [(r["member"], r["status"]) for r in rows] == [("0", "completed"), ("1", "completed"), ("2", "interrupted")]
+    line = next(ln for ln in (out / "ENSEMBLE.md").read_text().splitlines() if ln.startswith("| 0.2 |"))
+    assert "| 0.2 | 2 | 0.3200 ± 0.0100 |" in line and "1000 ± 100" in line
+    assert not any(p.name.endswith(".log") for p in out.iterdir())      # nothing was run
+    capsys.readouterr()
+    assert main(["ensemble", case, "--out", str(tmp_path / "none"), "--tabulate"]) == 2
+    assert "no such ensemble directory" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["ensemble", case, "--out", str(tmp_path / "empty"), "--tabulate"]) == 2
+    assert "holds no member runs" in capsys.readouterr().err
+    assert main(["ensemble", case, "--out", str(tmp_path / "x")]) == 2
+    assert "--members N is needed" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

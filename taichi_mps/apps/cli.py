@@ -87,7 +87,8 @@ def build_parser():
     en = sub.add_parser("ensemble", help="run jittered copies of a case (round-off ensembles) and tabulate "
                                          "each member's arrival and first impact peak")
     en.add_argument("case")
-    en.add_argument("--members", type=_positive(int), required=True, help="members per withdrawal time")
+    en.add_argument("--members", type=_positive(int), default=None,
+                    help="members per withdrawal time (needed unless --tabulate)")
     en.add_argument("--param", default=None, metavar="dam.T=V1,V2,...", help="withdrawal times to run")
     en.add_argument("--out", required=True, help="ensemble directory: one run per member, ensemble.csv, ENSEMBLE.md")
     en.add_argument("--jitter", type=_positive(float), default=1e-6,
@@ -103,6 +104,9 @@ def build_parser():
                     help="a fixed override for every member (e.g. time.stop_after_arrival=0.3)")
     en.add_argument("--checkpoint-every", type=_positive(float), default=None, metavar="S",
                     help="checkpoint each member every S simulated seconds; a rerun resumes them")
+    en.add_argument("--tabulate", action="store_true",
+                    help="run nothing: write ensemble.csv and ENSEMBLE.md from the members already in --out "
+                         "(completed ones count; one still running or stopped is listed with its status)")
 
     st = sub.add_parser("study", help="studies: accuracy (error against run time), equivalence (settings "
                                       "against an f64, tol 1e-10 reference), stability (stiff and extreme cases), "
@@ -297,7 +301,7 @@ def main(argv=None):
             print(format_report(case, memory_report(MPSSolver(case))))
             return 0
         if args.command == "ensemble":
-            from taichi_mps.apps.ensemble import run_ensemble, summarise
+            from taichi_mps.apps.ensemble import run_ensemble, summarise, tabulate_ensemble
             from taichi_mps.apps.sweep import parse_params
             Ts = ()
             if args.param:
@@ -306,16 +310,25 @@ def main(argv=None):
                     print(f"error: --param {args.param}: expected dam.T=V1,V2,...", file=sys.stderr)
                     return 2
                 Ts = vals
-            rows = run_ensemble(args.case, args.members, Path(args.out), T_values=Ts, jitter=args.jitter,
-                                probe=args.probe, fixed=args.set, workers=args.workers, scheduler=args.scheduler,
-                                threads=args.threads, arch=args.arch, checkpoint_every=args.checkpoint_every,
-                                log=lambda m: print(m, file=sys.stderr, flush=True))
+            if args.members is None and not args.tabulate:
+                print("error: ensemble: --members N is needed (or --tabulate, to tabulate the members already run)",
+                      file=sys.stderr)
+                return 2
+            if args.tabulate:
+                rows = tabulate_ensemble(args.case, Path(args.out), probe=args.probe, fixed=args.set)
+            else:
+                rows = run_ensemble(args.case, args.members, Path(args.out), T_values=Ts, jitter=args.jitter,
+                                    probe=args.probe, fixed=args.set, workers=args.workers, scheduler=args.scheduler,
+                                    threads=args.threads, arch=args.arch, checkpoint_every=args.checkpoint_every,
+                                    log=lambda m: print(m, file=sys.stderr, flush=True))
             for srow in summarise(rows):
                 print(f"T = {srow['T']}: {srow['members']} members, arrival {srow['arrival_mean']:.4f} s "
                       f"(cv {100 * srow['arrival_cv']:.2f} %, 90 % interval {100 * srow['arrival_cv_lo']:.2f}"
                       f"-{100 * srow['arrival_cv_hi']:.2f} %), first peak {srow['peak_mean']:.0f} Pa "
                       f"(cv {100 * srow['peak_cv']:.1f} %, {100 * srow['peak_cv_lo']:.1f}-{100 * srow['peak_cv_hi']:.1f} %)")
             print(f"ensemble written to {args.out}")
+            if args.tabulate:
+                return 0
             return 0 if all(r["status"] == "completed" for r in rows) else 1
         if args.command == "sweep":
             from taichi_mps.apps.sweep import parse_params, sweep

@@ -23,12 +23,8 @@ from taichi_mps.apps.sweep import sweep
 COLUMNS = ["T", "member", "status", "arrival_s", "first_peak_Pa"]
 
 
-def run_ensemble(case_path, members, out, *, T_values=(), jitter=1e-6, probe=None, fixed=(), workers=1,
-                 scheduler=None, threads=1, arch="cpu", checkpoint_every=None, log=print):
-    """Run ``members`` jittered copies of the case for each withdrawal time in ``T_values`` (or once
-    per member without); returns the rows of ensemble.csv."""
-    if members < 1:
-        raise CaseError(f"--members {members}: expected at least 1")
+def _probe_name(case_path, probe, fixed):
+    """The probe to tabulate: ``probe`` checked against the case's, or the case's first."""
     from taichi_mps.case import load_case
     from taichi_mps.case import parse_overrides
     names = [p.name for p in load_case(case_path, parse_overrides(list(fixed))).probes]
@@ -36,7 +32,31 @@ def run_ensemble(case_path, members, out, *, T_values=(), jitter=1e-6, probe=Non
         raise CaseError(f"{case_path}: the case has no probe, so an ensemble has no arrival or peak to tabulate")
     if probe is not None and probe not in names:
         raise CaseError(f"--probe {probe}: the case has no probe of that name (it has {', '.join(names)})")
-    probe = probe or names[0]
+    return probe or names[0]
+
+
+def tabulate_ensemble(case_path, out, *, probe=None, fixed=()):
+    """ensemble.csv and ENSEMBLE.md from the member runs already in ``out``, running nothing (an
+    ensemble still under way, or one to be finished later); returns the rows."""
+    probe = _probe_name(case_path, probe, fixed)
+    out = Path(out)
+    if not out.is_dir():
+        raise CaseError(f"--out {out}: no such ensemble directory to tabulate")
+    rows = member_rows(out, probe)
+    if not rows:
+        raise CaseError(f"--out {out}: holds no member runs (directories named like 'dam.T=0.2,water.seed=3' "
+                        "with a summary.json)")
+    write_ensemble(rows, out)
+    return rows
+
+
+def run_ensemble(case_path, members, out, *, T_values=(), jitter=1e-6, probe=None, fixed=(), workers=1,
+                 scheduler=None, threads=1, arch="cpu", checkpoint_every=None, log=print):
+    """Run ``members`` jittered copies of the case for each withdrawal time in ``T_values`` (or once
+    per member without); returns the rows of ensemble.csv."""
+    if members < 1:
+        raise CaseError(f"--members {members}: expected at least 1")
+    probe = _probe_name(case_path, probe, fixed)
     params = [("water.seed", [str(m) for m in range(members)])]
     if T_values:
         params = [("dam.T", list(T_values))] + params
