@@ -314,6 +314,10 @@ def main(argv=None):
                 print("error: ensemble: --members N is needed (or --tabulate, to tabulate the members already run)",
                       file=sys.stderr)
                 return 2
+            if args.tabulate and (args.members is not None or args.param):
+                print("error: ensemble --tabulate runs nothing, so --members and --param have no meaning with it: "
+                      "drop them (it tabulates every member already in --out)", file=sys.stderr)
+                return 2
             if args.tabulate:
                 rows = tabulate_ensemble(args.case, Path(args.out), probe=args.probe, fixed=args.set)
             else:

@@ -106,19 +106,23 @@ def _member_row(T, member, status, run_dir, probe):
 
 
 def _stats(v):
+    """(mean, sd, cv, n) over the finite values; the sd and cv are NaN below two values (a lone
+    member has no spread to tell)."""
     v = np.array([x for x in v if isinstance(x, float) and math.isfinite(x)])
     if len(v) == 0:
         return math.nan, math.nan, math.nan, 0
-    m, sd = float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
-    return m, sd, (sd / abs(m) if m else math.nan), len(v)
+    m = float(v.mean())
+    sd = float(v.std(ddof=1)) if len(v) > 1 else math.nan
+    return m, sd, (sd / abs(m) if m and math.isfinite(sd) else math.nan), len(v)
 
 
 CV_LEVEL = 0.9      # the level of the coefficients of variation's intervals in ENSEMBLE.md
 
 
 def summarise(rows):
-    """Per T: the members, and for the arrival and the first peak the mean, its standard error, the
-    sd, the cv and the cv's CV_LEVEL interval (``arrival_cv_lo``, ``arrival_cv_hi``, ...)."""
+    """Per T: the completed members, and for the arrival and the first peak the number of members
+    with a value (``arrival_n``, ``peak_n``), the mean, its standard error, the sd, the cv and the
+    cv's CV_LEVEL interval (``arrival_cv_lo``, ``arrival_cv_hi``, ...)."""
     out = []
     for T in sorted({r["T"] for r in rows}, key=lambda t: float(t) if t != "" else -1.0):
         sel = [r for r in rows if r["T"] == T and r["status"] == "completed"]
@@ -126,8 +130,8 @@ def summarise(rows):
         for name, col in (("arrival", "arrival_s"), ("peak", "first_peak_Pa")):
             m, sd, cv, n = _stats([r[col] for r in sel])
             lo, hi = cv_interval(sd, m, n, CV_LEVEL)
-            row.update({f"{name}_mean": m, f"{name}_se": sd / math.sqrt(n) if n else math.nan, f"{name}_sd": sd,
-                        f"{name}_cv": cv, f"{name}_cv_lo": lo, f"{name}_cv_hi": hi})
+            row.update({f"{name}_n": n, f"{name}_mean": m, f"{name}_se": sd / math.sqrt(n) if n else math.nan,
+                        f"{name}_sd": sd, f"{name}_cv": cv, f"{name}_cv_lo": lo, f"{name}_cv_hi": hi})
         out.append(row)
     return out
 
@@ -141,19 +145,27 @@ def write_ensemble(rows, out):
         w.writerow([r["T"], r["member"], r["status"], f"{r['arrival_s']:.6g}", f"{r['first_peak_Pa']:.6g}"])
     atomic_write_text(out / "ensemble.csv", buf.getvalue())
     L = ["# Ensemble", "", "Members differ only in their initial fluid positions (`water.jitter`, one `water.seed` "
-         "each). First peak: the largest filtered probe pressure within 0.25 s after arrival. Each mean is "
-         "given with its standard error (sd / sqrt(members)); each coefficient of variation with its "
-         f"{100 * CV_LEVEL:.0f} % interval for normally distributed members (chi-square on members - 1).", "",
+         "each). First peak: the largest filtered probe pressure within 0.25 s after arrival. The statistics "
+         "are over the completed members with a value (a completed member the water never reached has "
+         "none). Each mean is given with its standard error (sd / sqrt(n)); each coefficient of variation "
+         f"with its {100 * CV_LEVEL:.0f} % interval for normally distributed members (chi-square on n - 1); "
+         "a few outlying members make that interval too narrow.", "",
          "| T [s] | members | arrival mean ± se [s] | sd [s] | cv | cv interval | "
          "first peak mean ± se [Pa] | sd [Pa] | cv | cv interval |",
          "|---|---|---|---|---|---|---|---|---|---|"]
 
+    def num(v, fmt):
+        return format(v, fmt) if math.isfinite(v) else "–"
+
     def pct(v, d):
-        return f"{100 * v:.{d}f}" if math.isfinite(v) else "–"
+        return f"{100 * v:.{d}f} %" if math.isfinite(v) else "–"
+
+    def interval(lo, hi, d):
+        return f"{100 * lo:.{d}f} … {100 * hi:.{d}f} %" if math.isfinite(lo) and math.isfinite(hi) else "–"
     for s in summarise(rows):
-        L.append(f"| {s['T']} | {s['members']} | {s['arrival_mean']:.4f} ± {s['arrival_se']:.4f} | "
-                 f"{s['arrival_sd']:.4f} | {pct(s['arrival_cv'], 2)} % | "
-                 f"{pct(s['arrival_cv_lo'], 2)} … {pct(s['arrival_cv_hi'], 2)} % | "
-                 f"{s['peak_mean']:.0f} ± {s['peak_se']:.0f} | {s['peak_sd']:.0f} | {pct(s['peak_cv'], 1)} % | "
-                 f"{pct(s['peak_cv_lo'], 1)} … {pct(s['peak_cv_hi'], 1)} % |")
+        L.append(f"| {s['T']} | {s['members']} | {num(s['arrival_mean'], '.4f')} ± {num(s['arrival_se'], '.4f')} | "
+                 f"{num(s['arrival_sd'], '.4f')} | {pct(s['arrival_cv'], 2)} | "
+                 f"{interval(s['arrival_cv_lo'], s['arrival_cv_hi'], 2)} | "
+                 f"{num(s['peak_mean'], '.0f')} ± {num(s['peak_se'], '.0f')} | {num(s['peak_sd'], '.0f')} | "
+                 f"{pct(s['peak_cv'], 1)} | {interval(s['peak_cv_lo'], s['peak_cv_hi'], 1)} |")
     atomic_write_text(out / "ENSEMBLE.md", "\n".join(L) + "\n")
