@@ -129,6 +129,14 @@ def test_report_takes_fig8_from_the_ensemble_means(tiny_report, tmp_path):
     md = (out / "REPORT.md").read_text()
     assert ("20 Pa above T = 0.2 s (850 Pa), 0.7 standard errors of the difference | reproduced by the means, "
             "but not resolved (under 2 standard errors) |") in md
+    # a lone member has no spread: its cells show a dash, and a lone leader's margin is not judged
+    with open(ens / "ensemble.csv", "a") as f:
+        f.write("0.9,0,completed,0.6,990\n")
+    make_report(runs, out, ensemble=ens)
+    md = (out / "REPORT.md").read_text()
+    assert "| 0.9 | 1 | 0.6000 | – | – % | 990 | – | – % | – |" in md
+    assert ("at T = 0.9 s (990 Pa); 120 Pa above T = 0.3 s (870 Pa), the spread unknown (a lone member) | "
+            "not reproduced by the means, but not resolved (no spread to judge it by) |") in md
 
 
 def test_report_refuses_a_non_empty_directory_unless_forced(tiny_report, tmp_path, capsys):

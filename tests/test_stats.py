@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from taichi_mps.analysis.stats import chi2_cdf, chi2_quantile, cv_interval
+from taichi_mps.analysis.stats import chi2_cdf, chi2_quantile, cv_interval, sample_stats
 
 
 # chi-square quantiles as printed in standard tables (e.g. NIST/SEMATECH e-Handbook, table 1.3.6.7.4),
@@ -130,3 +130,15 @@ def test_ensemble_tabulate_runs_nothing_and_lists_every_member_with_its_status(t
     assert main(["ensemble", case, "--out", str(tmp_path / "x")]) == 2
     assert "--members N is needed" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_sample_stats_exact_values_and_what_a_lone_member_gives():
+    """Mean, sample sd (n - 1), cv and count over the finite values only: [1, 2, 3] gives 2, 1, 0.5, 3
+    exactly; NaN and inf are left out; one value has no spread (NaN, not 0); none gives n = 0."""
+    m, sd, cv, n = sample_stats([1.0, math.nan, 2.0, math.inf, 3.0])
+    assert (m, sd, cv, n) == (2.0, 1.0, 0.5, 3)
+    m, sd, cv, n = sample_stats(np.array([-4.0, -2.0]))
+    assert (m, sd, n) == (-3.0, math.sqrt(2.0), 2) and cv == pytest.approx(math.sqrt(2.0) / 3.0, rel=1e-15)
+    m, sd, cv, n = sample_stats([5.0])
+    assert m == 5.0 and n == 1 and math.isnan(sd) and math.isnan(cv)
+    assert sample_stats([math.nan])[3] == 0 and math.isnan(sample_stats([])[0])

@@ -17,6 +17,7 @@ from taichi_mps.render.frames import PRESSURE_COLORMAP
 from taichi_mps.analysis.measures import IMPACT_WINDOW, first_impact, surge_front
 from taichi_mps.io.files import load_summary
 from taichi_mps.analysis.signals import moving_average_t
+from taichi_mps.analysis.stats import sample_stats
 
 FIG3_TIMES = (0.075, 0.14, 0.25)
 FIG5_TIMES = (0.1, 0.2, 0.3, 0.4)
@@ -227,13 +228,10 @@ def load_ensemble(ens_dir: Path):
     return {T: (np.array(a), np.array(p)) for T, (a, p) in sorted(by_T.items())}
 
 
-def _mean_sd(v):
-    return float(np.mean(v)), (float(np.std(v, ddof=1)) if len(v) > 1 else 0.0)
-
-
 def ensemble_means(ens):
-    """Per T: (members, arrival mean, sd, first peak mean, sd) of load_ensemble's arrays."""
-    return {T: (len(a), *_mean_sd(a), *_mean_sd(p)) for T, (a, p) in ens.items()}
+    """Per T: (members, arrival mean, sd, first peak mean, sd) of load_ensemble's arrays; an sd is NaN
+    for a lone member."""
+    return {T: (len(a), *sample_stats(a)[:2], *sample_stats(p)[:2]) for T, (a, p) in ens.items()}
 
 
 def make_report(sweep_dir: Path, out: Path, ensemble: Path | None = None):
@@ -456,9 +454,12 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens, made)
         L.append("| T [s] | members | arrival mean [s] | sd [s] | cv | first peak mean [Pa] | sd [Pa] | cv | "
                  "standard error of the mean [Pa] |")
         L.append("|---|---|---|---|---|---|---|---|---|")
+        def cell(v, fmt):          # a lone member has no spread: a dash, not a false zero
+            return format(v, fmt) if math.isfinite(v) else "–"
         for T, (n, am, asd, pm, psd) in means.items():
-            L.append(f"| {T:g} | {n} | {am:.4f} | {asd:.4f} | {100 * asd / am:.2f} % | {pm:.0f} | {psd:.0f} | "
-                     f"{100 * psd / pm:.1f} % | {psd / math.sqrt(n):.0f} |")
+            L.append(f"| {T:g} | {n} | {am:.4f} | {cell(asd, '.4f')} | {cell(100 * asd / am, '.2f')} % | "
+                     f"{pm:.0f} | {cell(psd, '.0f')} | {cell(100 * psd / pm, '.1f')} % | "
+                     f"{cell(psd / math.sqrt(n), '.0f')} |")
         L.append("")
     L.append("## The paper's claims\n")
     pending = len(done_rows) < len(rows)
@@ -525,9 +526,12 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens, made)
             (n1, _, _, _, s1), (n2, _, _, _, s2) = means[gtop], means[second]
             se = math.sqrt(s1 * s1 / n1 + s2 * s2 / n2)
             z = (grad[gtop] - grad[second]) / se if se > 0 else math.inf
-            lead = (f"; {grad[gtop] - grad[second]:.0f} Pa above T = {second:g} s ({grad[second]:.0f} Pa), "
-                    f"{z:.1f} standard errors of the difference")
-            if z < 2.0 and not pending:
+            lead = f"; {grad[gtop] - grad[second]:.0f} Pa above T = {second:g} s ({grad[second]:.0f} Pa), "
+            lead += (f"{z:.1f} standard errors of the difference" if math.isfinite(se)
+                     else "the spread unknown (a lone member)")
+            if not math.isfinite(se) and not pending:
+                verdict += " by the means, but not resolved (no spread to judge it by)"
+            elif z < 2.0 and not pending:
                 verdict += " by the means, but not resolved (under 2 standard errors)"
         L.append(f"| Fig. 8b: among gradual breaks the peak is at T = 0.3 s | at T = {gtop:g} s ({grad[gtop]:.0f} Pa)"
                  f"{lead} | {verdict} |")

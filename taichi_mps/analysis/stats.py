@@ -14,6 +14,8 @@ bar does not tell on which side the ensemble's true spread lies.
 import functools
 import math
 
+import numpy as np
+
 
 def _lower_gamma_regularized(s, x):
     """P(s, x) = gamma(s, x) / Gamma(s): the series for x < s + 1, the continued fraction above."""
@@ -85,3 +87,15 @@ def cv_interval(sd, mean, n, level=0.9):
     lo = sd * math.sqrt(k / chi2_quantile(1.0 - 0.5 * a, k)) / abs(mean)
     hi = sd * math.sqrt(k / chi2_quantile(0.5 * a, k)) / abs(mean)
     return lo, hi
+
+
+def sample_stats(values):
+    """(mean, sd, cv, n) over the finite values of ``values``: the sample standard deviation
+    (n - 1 in the denominator) and cv = sd / |mean|. The sd and cv are NaN below two values, since a
+    lone member has no spread to tell, and everything is NaN (n = 0) without a finite value."""
+    v = np.array([float(x) for x in values if isinstance(x, (int, float, np.floating)) and math.isfinite(x)])
+    if len(v) == 0:
+        return math.nan, math.nan, math.nan, 0
+    m = float(v.mean())
+    sd = float(v.std(ddof=1)) if len(v) > 1 else math.nan
+    return m, sd, (sd / abs(m) if m and math.isfinite(sd) else math.nan), len(v)

@@ -13,9 +13,7 @@ import io
 import math
 from pathlib import Path
 
-import numpy as np
-
-from taichi_mps.analysis.stats import cv_interval
+from taichi_mps.analysis.stats import cv_interval, sample_stats
 from taichi_mps.case import CaseError
 from taichi_mps.io.files import atomic_write_text, load_summary
 from taichi_mps.apps.sweep import sweep
@@ -105,17 +103,6 @@ def _member_row(T, member, status, run_dir, probe):
     return row
 
 
-def _stats(v):
-    """(mean, sd, cv, n) over the finite values; the sd and cv are NaN below two values (a lone
-    member has no spread to tell)."""
-    v = np.array([x for x in v if isinstance(x, float) and math.isfinite(x)])
-    if len(v) == 0:
-        return math.nan, math.nan, math.nan, 0
-    m = float(v.mean())
-    sd = float(v.std(ddof=1)) if len(v) > 1 else math.nan
-    return m, sd, (sd / abs(m) if m and math.isfinite(sd) else math.nan), len(v)
-
-
 CV_LEVEL = 0.9      # the level of the coefficients of variation's intervals in ENSEMBLE.md
 
 
@@ -128,7 +115,7 @@ def summarise(rows):
         sel = [r for r in rows if r["T"] == T and r["status"] == "completed"]
         row = dict(T=T, members=len(sel))
         for name, col in (("arrival", "arrival_s"), ("peak", "first_peak_Pa")):
-            m, sd, cv, n = _stats([r[col] for r in sel])
+            m, sd, cv, n = sample_stats([r[col] for r in sel])
             lo, hi = cv_interval(sd, m, n, CV_LEVEL)
             row.update({f"{name}_n": n, f"{name}_mean": m, f"{name}_se": sd / math.sqrt(n) if n else math.nan,
                         f"{name}_sd": sd, f"{name}_cv": cv, f"{name}_cv_lo": lo, f"{name}_cv_hi": hi})
