@@ -134,7 +134,7 @@ def test_report_takes_fig8_from_the_ensemble_means(tiny_report, tmp_path):
         f.write("0.9,0,completed,0.6,990\n")
     make_report(runs, out, ensemble=ens)
     md = (out / "REPORT.md").read_text()
-    assert "| 0.9 | 1 | 0.6000 | – | – % | 990 | – | – % | – |" in md
+    assert "| 0.9 | 1 | 0.6000 | – | – | 990 | – | – | – |" in md
     assert ("at T = 0.9 s (990 Pa); 120 Pa above T = 0.3 s (870 Pa), the spread unknown (a lone member) | "
             "not reproduced by the means, but not resolved (no spread to judge it by) |") in md
 

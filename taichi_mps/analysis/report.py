@@ -454,11 +454,12 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens, made)
         L.append("| T [s] | members | arrival mean [s] | sd [s] | cv | first peak mean [Pa] | sd [Pa] | cv | "
                  "standard error of the mean [Pa] |")
         L.append("|---|---|---|---|---|---|---|---|---|")
-        def cell(v, fmt):          # a lone member has no spread: a dash, not a false zero
-            return format(v, fmt) if math.isfinite(v) else "–"
+
+        def cell(v, fmt, unit=""):          # a lone member has no spread: a dash, not a false zero
+            return format(v, fmt) + unit if math.isfinite(v) else "–"
         for T, (n, am, asd, pm, psd) in means.items():
-            L.append(f"| {T:g} | {n} | {am:.4f} | {cell(asd, '.4f')} | {cell(100 * asd / am, '.2f')} % | "
-                     f"{pm:.0f} | {cell(psd, '.0f')} | {cell(100 * psd / pm, '.1f')} % | "
+            L.append(f"| {T:g} | {n} | {am:.4f} | {cell(asd, '.4f')} | {cell(100 * asd / am, '.2f', ' %')} | "
+                     f"{pm:.0f} | {cell(psd, '.0f')} | {cell(100 * psd / pm, '.1f', ' %')} | "
                      f"{cell(psd / math.sqrt(n), '.0f')} |")
         L.append("")
     L.append("## The paper's claims\n")
