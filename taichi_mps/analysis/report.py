@@ -17,7 +17,7 @@ from taichi_mps.render.frames import PRESSURE_COLORMAP
 from taichi_mps.analysis.measures import IMPACT_WINDOW, first_impact, surge_front
 from taichi_mps.io.files import load_summary
 from taichi_mps.analysis.signals import moving_average_t
-from taichi_mps.analysis.stats import sample_stats
+from taichi_mps.analysis.stats import dash_format, sample_stats
 
 FIG3_TIMES = (0.075, 0.14, 0.25)
 FIG5_TIMES = (0.1, 0.2, 0.3, 0.4)
@@ -454,9 +454,7 @@ def _report_md(runs, rows, done_rows, by_T, fit_all, fit_grad, files, ens, made)
         L.append("| T [s] | members | arrival mean [s] | sd [s] | cv | first peak mean [Pa] | sd [Pa] | cv | "
                  "standard error of the mean [Pa] |")
         L.append("|---|---|---|---|---|---|---|---|---|")
-
-        def cell(v, fmt, unit=""):          # a lone member has no spread: a dash, not a false zero
-            return format(v, fmt) + unit if math.isfinite(v) else "–"
+        cell = dash_format
         for T, (n, am, asd, pm, psd) in means.items():
             L.append(f"| {T:g} | {n} | {am:.4f} | {cell(asd, '.4f')} | {cell(100 * asd / am, '.2f', ' %')} | "
                      f"{pm:.0f} | {cell(psd, '.0f')} | {cell(100 * psd / pm, '.1f', ' %')} | "

@@ -93,9 +93,16 @@ def sample_stats(values):
     """(mean, sd, cv, n) over the finite values of ``values``: the sample standard deviation
     (n - 1 in the denominator) and cv = sd / |mean|. The sd and cv are NaN below two values, since a
     lone member has no spread to tell, and everything is NaN (n = 0) without a finite value."""
-    v = np.array([float(x) for x in values if isinstance(x, (int, float, np.floating)) and math.isfinite(x)])
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
     if len(v) == 0:
         return math.nan, math.nan, math.nan, 0
     m = float(v.mean())
     sd = float(v.std(ddof=1)) if len(v) > 1 else math.nan
     return m, sd, (sd / abs(m) if m and math.isfinite(sd) else math.nan), len(v)
+
+
+def dash_format(v, fmt, unit=""):
+    """``v`` formatted with ``fmt`` and ``unit``, or a dash where it is not finite: a statistic that
+    does not exist (the spread of a lone member) shows as missing, not as a false zero."""
+    return format(v, fmt) + unit if math.isfinite(v) else "–"

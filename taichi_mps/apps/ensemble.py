@@ -13,7 +13,7 @@ import io
 import math
 from pathlib import Path
 
-from taichi_mps.analysis.stats import cv_interval, sample_stats
+from taichi_mps.analysis.stats import cv_interval, dash_format, sample_stats
 from taichi_mps.case import CaseError
 from taichi_mps.io.files import atomic_write_text, load_summary
 from taichi_mps.apps.sweep import sweep
@@ -141,11 +141,10 @@ def write_ensemble(rows, out):
          "first peak mean ± se [Pa] | sd [Pa] | cv | cv interval |",
          "|---|---|---|---|---|---|---|---|---|---|"]
 
-    def num(v, fmt):
-        return format(v, fmt) if math.isfinite(v) else "–"
+    num = dash_format
 
     def pct(v, d):
-        return f"{100 * v:.{d}f} %" if math.isfinite(v) else "–"
+        return dash_format(100 * v, f".{d}f", " %")
 
     def interval(lo, hi, d):
         return f"{100 * lo:.{d}f} … {100 * hi:.{d}f} %" if math.isfinite(lo) and math.isfinite(hi) else "–"
